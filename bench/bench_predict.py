@@ -1,0 +1,79 @@
+"""Time per 120 s prediction (goal < 5 ms) and state-to-MAVLink-bytes latency (issue 6).
+
+    .venv/bin/python bench/bench_predict.py
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from companion.advisory import AdvisoryEncoder  # noqa: E402
+from companion.identify import IdentConfig, Identifier  # noqa: E402
+from companion.predict import DiscreteLinearModel, Predictor, current_from  # noqa: E402
+from sim_bridge.manoeuvres import thesis_excitation  # noqa: E402
+from sim_bridge.simulator import SimConfig, Simulator  # noqa: E402
+from sim_bridge.truth import to_ship_state  # noqa: E402
+
+A = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933], [-0.000951134, -0.104688, 0.00994907, 7.51062e-07],
+              [0.00203869, -0.298553, -0.0198093, -0.0448522], [0, 0, 1, 0]])
+B = np.array([-0.0489579, 0.00241670, 0.00357681, 0])
+P = [0, 2, 1, 3]
+
+
+def timeit(fn, n=200):
+    fn()
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t) / n * 1e3
+
+
+def main() -> int:
+    sim = Simulator(SimConfig(rudder_limit_deg=20, current_set_deg=290, current_drift_kn=1.5), thesis_excitation())
+    ident = Identifier(IdentConfig(surge="nonlinear"))
+    for k in range(3000):
+        tr = sim.step()
+        if k % 2 == 0:
+            ident.update(to_ship_state(tr))
+    st = to_ship_state(sim.truth)
+    cur = current_from(0.26, -0.72)
+    lin = DiscreteLinearModel(A[np.ix_(P, P)], B[P], 0.2)
+    snap = ident.snapshot()
+
+    import dataclasses
+    Forced = dataclasses.replace(snap, usable=True)
+
+    pr = Predictor()
+    enc = AdvisoryEncoder()
+    rows = [
+        ("true linear model (scalar), h 0.2 s", lambda: pr.predict(st, lin, cur)),
+        ("identified model (companion.identify), h 0.2 s", lambda: pr.predict(st, Forced, cur)),
+        ("CTRV baseline", lambda: pr.predict(st, None, cur, predictor="ctrv")),
+        ("DR baseline", lambda: pr.predict(st, None, cur, predictor="dr")),
+    ]
+    print(f"{'120 s prediction':50s} {'ms':>8s}")
+    for name, fn in rows:
+        print(f"{name:50s} {timeit(fn):8.3f}")
+    snap_ms = timeit(ident.snapshot, 10)
+    print(f"{'identifier snapshot (not this module)':50s} {snap_ms:8.3f}")
+
+    def end_to_end():
+        pr.observe(st)
+        p = pr.predict(st, lin, cur)
+        return [enc.pack(m) for m in enc.prediction_messages(p, 0)]
+
+    print(f"{'state -> prediction -> MAVLink bytes (linear)':50s} {timeit(end_to_end):8.3f}")
+    p = pr.predict(st, lin, cur)
+    print(f"{'encode + pack 7 messages only':50s} {timeit(lambda: [enc.pack(m) for m in enc.prediction_messages(p, 0)]):8.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,140 @@
+"""Current estimation (thesis sec. IV.B.4 eq. 4.14, sec. V.E.1: 290 deg / 1.5 kn recovered)
+and the no-Doppler observer, against the simulator's injected current."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion.current import CurrentConfig, CurrentEstimator
+from companion.observer import CurrentObserver
+from companion.units import KNOT_MPS
+from sim_bridge.manoeuvres import get_scenario
+from sim_bridge.simulator import SimConfig, Simulator
+from sim_bridge.truth import to_ship_state
+
+
+def _states(model="nonlinear", scenario="thesis", duration_s=600.0, waves=False, every=2):
+    sim = Simulator(SimConfig(model=model, rudder_limit_deg=20, current_set_deg=290,
+                              current_drift_kn=1.5, waves=waves, seed=3),
+                    get_scenario(scenario) if isinstance(scenario, str) else scenario)
+    samples = sim.run(duration_s)
+    return [to_ship_state(s) for s in samples[::every]]  # 5 Hz
+
+
+def _err(est):
+    return (abs((est.set_deg - 290.0 + 180.0) % 360.0 - 180.0), abs(est.drift_kn - 1.5))
+
+
+def _noisy(states, seed=1):
+    """Sensor noise like sim_bridge/sensors.py defaults (USCGC Healy, thesis table E.1): GPS
+    Doppler velocity 0.05 m/s, log 0.01 kn + 0.01 kn quantum, gyro 0.1 deg + 0.1 quantum,
+    rate gyro 0.5 deg/min, rudder 0.1 deg."""
+    rng = np.random.default_rng(seed)
+    q = lambda x, s: round(x / s) * s
+    out = []
+    for s in states:
+        out.append(dataclasses.replace(
+            s, vn_mps=s.vn_mps + rng.normal(0, 0.05), ve_mps=s.ve_mps + rng.normal(0, 0.05),
+            u_mps=q(s.u_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
+            v_mps=q(s.v_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
+            psi_rad=math.radians(q(math.degrees(s.psi_rad) + rng.normal(0, 0.1), 0.1)) % (2 * math.pi),
+            r_radps=s.r_radps + math.radians(rng.normal(0, 0.5) / 60.0),
+            delta_rad=s.delta_rad + math.radians(rng.normal(0, 0.1))))
+    return out
+
+
+def test_noise_free_current_recovered_290_1p5():
+    est = CurrentEstimator()
+    errs = []
+    for s in _states():
+        e = est.update(s)
+        if e.valid:
+            errs.append(_err(e))
+    assert est.estimate.mode == "doppler" and est.estimate.valid
+    assert est.samples_used > 100
+    assert max(a for a, _ in errs) < 1.0 and max(b for _, b in errs) < 0.03
+    # in fact exact to rounding, like the thesis' 290.02 / 1.50
+    assert _err(est.estimate)[0] < 1e-6 and _err(est.estimate)[1] < 1e-6
+
+
+def test_updates_only_at_low_turn_rate_and_rudder():
+    cfg = CurrentConfig(gate_timeout_s=math.inf)
+    est = CurrentEstimator(cfg)
+    from sim_bridge.manoeuvres import TurningCircle
+    states = _states(scenario=TurningCircle(20.0, start_s=60.0), duration_s=300.0)
+    used = []
+    for s in states:
+        n = est.samples_used
+        est.update(s)
+        if est.samples_used > n:
+            used.append(s)
+    assert used, "straight start must be used"
+    for s in used:
+        assert abs(s.r_radps) <= math.radians(cfg.max_turn_rate_degps) + 1e-12
+        assert abs(s.delta_rad) <= math.radians(cfg.max_rudder_deg) + 1e-12
+    assert 59.0 < used[-1].t_s < 62.0   # nothing once the turn is under way
+    assert est.estimate.valid     # held through the turn
+    # default: after gate_timeout_s without a quiet sample the gate opens (continuous manoeuvring)
+    est2 = CurrentEstimator()
+    for s in states:
+        est2.update(s)
+    assert est2.samples_used > len(used) and est2.estimate.valid
+    assert abs(est2.estimate.drift_kn - 1.5) < 0.01
+
+
+def test_noisy_current_with_waves_within_3deg_0p1kn():
+    est = CurrentEstimator()
+    states = _noisy(_states(waves=True))
+    errs = []
+    for s in states:
+        e = est.update(s)
+        if e.valid and s.t_s > 30.0:
+            errs.append(_err(e))
+    assert len(errs) > 500
+    assert max(a for a, _ in errs) < 3.0
+    assert max(b for _, b in errs) < 0.1
+
+
+def test_wrong_rotation_would_fail():
+    """The same data with the heading-rotation sign flipped must miss by far: the tolerance
+    above is not loose enough to pass a wrong eq. 4.14."""
+    s = _states(scenario="straight", duration_s=20.0)[-1]
+    wrong = dataclasses.replace(s, psi_rad=-s.psi_rad + 0.5)
+    est = CurrentEstimator(CurrentConfig(window=1))
+    e = est.update(wrong)
+    assert _err(e)[0] > 3.0 or _err(e)[1] > 0.1
+
+
+def _linear_model(h):
+    import sys, pathlib
+    sys.path.insert(0, str(pathlib.Path(__file__).parent))
+    from test_predict import true_linear
+    return true_linear(h)
+
+
+@pytest.mark.parametrize("log", ["longitudinal", "none"])
+def test_no_doppler_observer_recovers_current_and_sway(log):
+    """No transverse water speed (and, for 'none', no log at all): the observer on GPS
+    velocity, heading and the (true linear) model recovers current and sway."""
+    model = _linear_model(0.2)
+    drop = {"v_mps"} if log == "longitudinal" else {"v_mps", "u_mps"}
+    est = CurrentEstimator(observer=CurrentObserver())
+    states = _states(model="linear", scenario="zigzag20", duration_s=600.0)
+    sway_err = []
+    errs = []
+    for s in states:
+        s2 = dataclasses.replace(s, valid=s.valid - drop)
+        e = est.update(s2, model)
+        if s.t_s > 200.0:
+            assert e.mode == "observer"
+            errs.append(_err(e))
+            sway_err.append(abs(e.sway_mps - s.v_mps))
+    assert est.estimate.valid
+    assert max(a for a, _ in errs) < 3.0 and max(b for _, b in errs) < 0.1
+    assert max(sway_err) < 0.1
+    # sway is large here (20 deg zig-zag), so v = 0 would not pass
+    assert max(abs(s.v_mps) for s in states) > 1.0
