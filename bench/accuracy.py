@@ -84,18 +84,6 @@ def _noisy(rng, s):
         delta_rad=s.delta_rad + math.radians(rng.normal(0, 0.1)))
 
 
-class _Forced:
-    """The identified model with ``usable`` forced True (so the model rows show the model)."""
-
-    def __init__(self, m) -> None:
-        self._m = m
-        self.h_s = m.h_s
-        self.usable = True
-        self.name = "model"
-        self.lateral_step = m.lateral_step
-        self.surge_step = m.surge_step
-
-
 def run_scenario(name: str, noisy: bool = False, duration_s: float = 600.0, warmup_s: float = 300.0,
                  every_s: float = 1.0, plot_at=(320.0, 420.0, 520.0)):
     make, over, opt = SCENARIOS[name]

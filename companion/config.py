@@ -13,6 +13,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from companion.configload import ConfigError, from_dict
+from companion.current import CurrentConfig
+from companion.identify import IdentConfig
+from companion.mavlink_in import MavlinkConfig
+from companion.nmea_in import NmeaConfig
+from companion.observer import ObserverConfig
+from companion.predict import PredictConfig
+from companion.prefilter import PreFilterConfig
 
 
 @dataclass
@@ -43,6 +50,14 @@ class LinksConfig:
     sysid: int = 0                 # 0: take the vehicle's sysid from its HEARTBEAT (1 until seen)
     request_rates: bool = True     # ask the autopilot for telemetry rates (SET_MESSAGE_INTERVAL)
     request_rate_hz: float = 10.0
+    # "receive": inputs are timed when they arrive (a ship's live feed). "source": the sender's
+    # clock (NMEA TAG-block c: times, MAVLink time_boot_ms via SYSTEM_TIME), for a simulator
+    # running faster than real time or a multiplexer that stamps its lines.
+    clock: str = "receive"
+
+    def __post_init__(self) -> None:
+        if self.clock not in ("receive", "source"):
+            raise ValueError(f"links.clock must be \"receive\" or \"source\", got {self.clock!r}")
 
 
 @dataclass
@@ -59,29 +74,22 @@ class OutputsConfig:
     status_every_s: float = 1.0
 
 
-def _module_configs() -> dict[str, type]:
-    """Sections owned by the core modules, imported here so each stays the single definition."""
-    from companion.current import CurrentConfig
-    from companion.identify import IdentConfig
-    from companion.mavlink_in import MavlinkInConfig
-    from companion.nmea_in import NmeaInConfig
-    from companion.predict import PredictConfig
-    from companion.prefilter import PreFilterConfig
-    return {"nmea_in": NmeaInConfig, "mavlink_in": MavlinkInConfig, "prefilter": PreFilterConfig,
-            "identify": IdentConfig, "current": CurrentConfig, "predict": PredictConfig}
+@dataclass
+class Config:
+    """The whole companion configuration: one section per concern (see config --example)."""
 
-
-def _make_config_class():
-    mods = _module_configs()
-    fields_ = [("ship", ShipConfig, field(default_factory=ShipConfig)),
-               ("links", LinksConfig, field(default_factory=LinksConfig)),
-               ("outputs", OutputsConfig, field(default_factory=OutputsConfig))]
-    fields_ += [(name, cls, field(default_factory=cls)) for name, cls in mods.items()]
-    return dataclasses.make_dataclass("Config", fields_, module=__name__)
-
-
-Config = _make_config_class()
-Config.__doc__ = "The whole companion configuration: one section per concern (see config --example)."
+    ship: ShipConfig = field(default_factory=ShipConfig)
+    links: LinksConfig = field(default_factory=LinksConfig)
+    outputs: OutputsConfig = field(default_factory=OutputsConfig)
+    nmea_in: NmeaConfig = field(default_factory=NmeaConfig)
+    mavlink_in: MavlinkConfig = field(default_factory=MavlinkConfig)
+    # Live inputs from several links arrive out of step by tens of ms: hold the estimator
+    # grid 0.2 s behind the newest input so none of them arrives "late".
+    prefilter: PreFilterConfig = field(default_factory=lambda: PreFilterConfig(hold_back_s=0.2))
+    identify: IdentConfig = field(default_factory=IdentConfig)
+    current: CurrentConfig = field(default_factory=CurrentConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    predict: PredictConfig = field(default_factory=PredictConfig)
 
 
 def load_config(path: str | Path | None) -> "Config":

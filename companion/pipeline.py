@@ -18,7 +18,9 @@ from typing import Any
 
 from companion.current import CurrentEstimator
 from companion.identify import Identifier
+from companion.mav import COMPANION_COMPID
 from companion.mavlink_in import MavlinkDecoder
+from companion.nmea_log import parse_logged_line
 from companion.nmea_in import NmeaParser
 from companion.observer import CurrentObserver
 from companion.predict import Predictor
@@ -52,7 +54,7 @@ class Pipeline:
         self.ident = (Identifier.from_dict(ident_state, ident_cfg) if ident_state
                       else Identifier(ident_cfg))
         self.warm_started = bool(ident_state)
-        observer = None if ship.doppler_log else CurrentObserver()
+        observer = None if ship.doppler_log else CurrentObserver(cfg.observer)
         self.current = CurrentEstimator(cfg.current, observer=observer)
         self.predictor = Predictor(cfg.predict)
         self.model = None
@@ -64,18 +66,58 @@ class Pipeline:
         self._next_params = -math.inf
         self.n_states = 0
         self.n_predictions = 0
+        self.source_clock = cfg.links.clock == "source"
+        self._mav_offset: float | None = None
+        self._mav_t: float | None = None
+        self.unclocked = 0
 
     # ------------------------------------------------------------------ inputs
-    def feed_nmea(self, line: str | bytes, t_rx_s: float, source: str = "nmea0") -> None:
-        for m in self.nmea.parse(line, t_rx_s, source):
-            self.prefilter.add(m)
+    def feed_nmea(self, line: str | bytes, t_rx_s: float, source: str = "nmea0") -> list[Event]:
+        """One NMEA line received at ``t_rx_s``; runs the grid up to that time.
 
-    def feed_mavlink(self, msg, t_rx_s: float) -> None:
-        for m in self.mavlink.decode(msg, t_rx_s):
+        With ``links.clock = "source"`` a line's TAG-block ``c:`` time is used instead of the
+        receive time (a multiplexer or the simulator stamps its lines; replay at any speed)."""
+        t = t_rx_s
+        if self.source_clock:
+            text = line.decode("ascii", "replace") if isinstance(line, (bytes, bytearray)) else line
+            logged = parse_logged_line(text)
+            if logged.unix_s is not None:
+                t, line = logged.unix_s, logged.sentence
+        for m in self.nmea.parse(line, t, source):
             self.prefilter.add(m)
+        return self.advance(t)
+
+    def feed_mavlink(self, msg, t_rx_s: float) -> list[Event]:
+        """One MAVLink message received at ``t_rx_s``; runs the grid up to that time.
+
+        With the source clock, the sender's ``time_boot_ms`` mapped to UNIX time by its
+        SYSTEM_TIME is used; messages without a boot time take the last such time, and
+        messages before the first SYSTEM_TIME are dropped (counted)."""
+        t = t_rx_s
+        if self.source_clock:
+            t = self._mav_source_time(msg)
+            if t is None:
+                self.unclocked += 1
+                return []
+        for m in self.mavlink.decode(msg, t):
+            self.prefilter.add(m)
+        return self.advance(t)
+
+    def _mav_source_time(self, msg) -> float | None:
+        if msg.get_srcComponent() == COMPANION_COMPID:
+            return self._mav_t
+        if msg.get_type() == "SYSTEM_TIME" and msg.time_unix_usec > 0:
+            self._mav_offset = msg.time_unix_usec * 1e-6 - msg.time_boot_ms * 1e-3
+        if self._mav_offset is None:
+            return None
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None:
+            self._mav_t = self._mav_offset + boot_ms * 1e-3
+        return self._mav_t
 
     # ------------------------------------------------------------------ processing
     def advance(self, t_now_s: float) -> list[Event]:
+        """Run the estimator grid up to ``t_now_s`` (input time base)."""
         events: list[Event] = []
         for s in self.prefilter.poll(t_now_s):
             events.extend(self.process_state(s))
@@ -105,7 +147,7 @@ class Pipeline:
         return ev
 
     def status(self) -> dict:
-        return {"prefilter": self.prefilter.status(), "nmea": self.nmea.counts(),
+        return {"prefilter": self.prefilter.status(), "nmea": dict(self.nmea.counts),
                 "states": self.n_states, "predictions": self.n_predictions,
                 "model": getattr(self.model, "status", "none"),
                 "current": self.current.estimate}

@@ -265,6 +265,7 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
     from companion.nmea_log import format_signalk, format_tag_block
     from companion.tlog import TlogWriter
     from sim_bridge.links import UrlError, open_link
+    from sim_bridge.truth_out import TruthFiles
 
     def fail(msg: str) -> int:
         print(f"sim-bridge: error: {msg}", file=sys.stderr)
@@ -287,6 +288,10 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
             nlog = open(args.nmea_log, "w", encoding="ascii", newline="\n")
         if args.tlog:
             tlog = TlogWriter(args.tlog)
+        truth_files = TruthFiles(sim, getattr(args, "truth_csv", None),
+                                 getattr(args, "held_truth_csv", None),
+                                 getattr(args, "held_truth_every", None) or 10.0,
+                                 getattr(args, "held_truth_horizon", None) or 120.0)
     except (ValueError, UrlError) as e:
         return fail(str(e))
     except OSError as e:
@@ -328,6 +333,7 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
                 emit(bridge.feed_mavlink(link.recv()))
             for link in nmea_links:
                 link.recv()  # discard anything NMEA listeners send back
+            truth_files.record(sim)
             emit(bridge.step())
             w = pacer.wait_s(bridge.t_s)
             if w > 0:
@@ -344,6 +350,7 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
             nlog.close()
         if tlog is not None:
             tlog.close()
+        truth_files.close()
     log.info("bridge: %.1f s simulated, %d NMEA sentences, %d MAVLink packets",
              bridge.t_s, counts["nmea"], counts["mavlink"])
     return 0

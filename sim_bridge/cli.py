@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from sim_bridge.containership import ShipStoppedError
-from sim_bridge.held import HELD_COLUMNS
+from sim_bridge.truth_out import TruthFiles
 from sim_bridge.manoeuvres import (Schedule, ZigZag, default_duration_s, describe_scenario,
                                    get_scenario, list_scenarios)
 from sim_bridge.simulator import SimConfig, SimulationError, Simulator
@@ -197,38 +197,19 @@ def _cmd_run(args) -> int:
         every, horizon = int(round(every_s / sim.h)), int(round(horizon_s / sim.h))
         if every <= 0 or horizon <= 0:
             raise UsageError(f"--held-truth-every and --held-truth-horizon must be at least the step {sim.h:g} s")
-    truth_fh = held_fh = None
     try:
-        try:
-            if args.truth_csv:
-                truth_fh = open(args.truth_csv, "w", newline="")
-                truth_fh.write(",".join(TruthSample.columns()) + "\n")
-            if args.held_truth_csv:
-                held_fh = open(args.held_truth_csv, "w", newline="")
-                held_fh.write(",".join(HELD_COLUMNS) + "\n")
-        except OSError as e:
-            raise UsageError(f"cannot write {e.filename}: {e.strerror}") from None
-        samples = []
-        to_ll = sim.frame.to_latlon
-        h = sim.h
+        files = TruthFiles(sim, args.truth_csv, args.held_truth_csv, every * sim.h or 10.0,
+                           horizon * sim.h or 120.0)
+    except OSError as e:
+        raise UsageError(f"cannot write {e.filename}: {e.strerror}") from None
+    samples = []
+    try:
         for k in range(total + 1):
-            s = sim.truth
-            samples.append(s)
-            if truth_fh is not None:
-                truth_fh.write(",".join(map(_fmt, s.row())) + "\n")
-            if held_fh is not None and k % every == 0:
-                nn, ee, pp, ff = sim.fork().advance_held(horizon)
-                t0 = _fmt(s.t_s)
-                for j in range(horizon + 1):
-                    lat, lon = to_ll(nn[j], ee[j])
-                    held_fh.write(",".join((t0, _fmt(j * h), _fmt(nn[j]), _fmt(ee[j]), _fmt(lat),
-                                            _fmt(lon), _fmt(pp[j]), _fmt(ff[j]))) + "\n")
+            samples.append(files.record(sim))
             if k < total:
                 sim.step()
     finally:
-        for fh in (truth_fh, held_fh):
-            if fh is not None:
-                fh.close()
+        files.close()
     label = args.scenario if not args.schedule else f"schedule {Path(args.schedule).name}"
     print(_summary(sim, samples, label, sim._scenario))
     return 0
