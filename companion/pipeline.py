@@ -54,7 +54,8 @@ class Pipeline:
         self.ident = (Identifier.from_dict(ident_state, ident_cfg) if ident_state
                       else Identifier(ident_cfg))
         self.warm_started = bool(ident_state)
-        observer = None if ship.doppler_log else CurrentObserver(cfg.observer)
+        self.no_doppler = not ship.doppler_log
+        observer = CurrentObserver(cfg.observer) if self.no_doppler else None
         self.current = CurrentEstimator(cfg.current, observer=observer)
         self.predictor = Predictor(cfg.predict)
         self.model = None
@@ -72,16 +73,25 @@ class Pipeline:
         self.unclocked = 0
 
     # ------------------------------------------------------------------ inputs
-    def feed_nmea(self, line: str | bytes, t_rx_s: float, source: str = "nmea0") -> list[Event]:
+    def feed_nmea(self, line: str | bytes, t_rx_s: float, source: str = "nmea0",
+                  t_is_source: bool = False) -> list[Event]:
         """One NMEA line received at ``t_rx_s``; runs the grid up to that time.
 
         With ``links.clock = "source"`` a line's TAG-block ``c:`` time is used instead of the
-        receive time (a multiplexer or the simulator stamps its lines; replay at any speed)."""
+        receive time (a multiplexer or the simulator stamps its lines; replay at any speed);
+        lines without one are dropped and counted (``unclocked``), unless ``t_is_source`` says
+        the given time already is the sender's (a replayed log's TAG time, split off by the
+        log reader)."""
         t = t_rx_s
         if self.source_clock:
             text = line.decode("ascii", "replace") if isinstance(line, (bytes, bytearray)) else line
             logged = parse_logged_line(text)
-            if logged.unix_s is not None:
+            if logged.unix_s is None and t_is_source:
+                pass
+            elif logged.unix_s is None:
+                self.unclocked += 1  # no sender time: mixing time bases would corrupt the rates
+                return []
+            else:
                 t, line = logged.unix_s, logged.sentence
         for m in self.nmea.parse(line, t, source):
             self.prefilter.add(m)
@@ -128,9 +138,15 @@ class Pipeline:
         ev = [Event("state", s.t_s, s)]
         self.n_states += 1
         self.last_state = s
-        self.ident.update(s)
-        self.predictor.observe(s)
+        if self.no_doppler and "v_mps" in s.valid:
+            s = dataclasses.replace(s, valid=s.valid - {"v_mps"})  # ship.doppler_log = false
         est = self.current.update(s, self.model)
+        s_id = s
+        if self.no_doppler and math.isfinite(est.sway_mps) and not s.ok("v_mps"):
+            # No transverse log: the observer's sway stands in for it (thesis ch. VI).
+            s_id = dataclasses.replace(s, v_mps=est.sway_mps, valid=s.valid | {"v_mps"})
+        self.ident.update(s_id)
+        self.predictor.observe(s)
         if s.t_s >= self._next_params:
             self._next_params = s.t_s + self._params_period
             ev.append(Event("params", s.t_s, self.ident.params_row()))

@@ -27,7 +27,7 @@ def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None) -
                 t_first = rec.t_s
             t_last = rec.t_s
             if rec.kind == "nmea":
-                ev = pipe.feed_nmea(rec.payload, rec.t_s, rec.source or "nmea0")
+                ev = pipe.feed_nmea(rec.payload, rec.t_s, rec.source or "nmea0", t_is_source=True)
             else:
                 m = rec.payload
                 if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and not cfg.links.sysid:

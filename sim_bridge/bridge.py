@@ -113,6 +113,10 @@ def add_bridge_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--nmea-log-format", choices=("tag", "signalk"), default="tag",
                    help="NMEA log line format: tag = NMEA 4 TAG block with c: UNIX ms (default), "
                         "signalk = '<ms>;N;<sentence>'")
+    g.add_argument("--nmea-out-tags", action="store_true",
+                   help="prefix live NMEA output with TAG blocks carrying the simulation time "
+                        "(c: UNIX ms), as an IEC 61162-450 multiplexer does; lets a receiver run on "
+                        "the sender's clock at any --speedup")
     g.add_argument("--start-epoch", type=float, default=DEFAULT_START_EPOCH, metavar="UNIX_S",
                    help=f"UNIX time of simulation t=0 in logs and GPS time (default {DEFAULT_START_EPOCH:.0f})")
     g.add_argument("--mavlink-out", action="append", default=[], metavar="URL",
@@ -297,6 +301,7 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
     except OSError as e:
         return fail(f"cannot open an output ({e}); check the address/device and that it is free")
     fmt = format_signalk if args.nmea_log_format == "signalk" else format_tag_block
+    tags = bool(getattr(args, "nmea_out_tags", False))
     live = bool(nmea_links or mav_links)
     if args.fast:
         speed = math.inf
@@ -315,8 +320,12 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
         for o in outs:
             counts[o.channel] += 1
             if o.channel == "nmea":
+                data = o.data
+                if tags and nmea_links:
+                    data = (format_tag_block(o.data.decode("ascii", "replace"), bridge.unix_s(o.t_s))
+                            + "\r\n").encode("ascii", "replace")
                 for link in nmea_links:
-                    link.send(o.data)
+                    link.send(data)
                 if nlog is not None:
                     nlog.write(fmt(o.data.decode("ascii", "replace"), bridge.unix_s(o.t_s)) + "\n")
             else:
