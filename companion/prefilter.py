@@ -366,13 +366,13 @@ class PreFilter:
             g = self._k * h
             if g > t_now:
                 break
-            if i < len(buf) and buf[i][0] - g > self.cfg.clock_jump_s:
-                # a forward jump in the data: restart on the new time base
-                self.health.bad("clock_jump_forward", buf[i][0], buf[i][2])
-                del buf[:i]
-                i = 0
+            nxt = buf[i][0] if i < len(buf) else t_now
+            if nxt - g > self.cfg.clock_jump_s:
+                # time jumped forward (in the data, or between two polls): restart there
+                # instead of emitting every grid instant of the gap
+                self.health.bad("clock_jump_forward", nxt, buf[i][2] if i < len(buf) else t_now)
                 self._reset_filters()
-                self._k = math.ceil(buf[0][0] / h)
+                self._k = math.ceil(nxt / h)
                 continue
             while i < len(buf) and buf[i][0] <= g:
                 self._process(buf[i][2])

@@ -121,11 +121,25 @@ def _sod(hms: str) -> float:
     return int(hms[0:2]) * 3600.0 + int(hms[2:4]) * 60.0 + float(hms[4:])
 
 
-def iter_nmea_log(path: str | Path, source: str = "nmea0") -> Iterator[Record]:
-    """Records of a timestamped (TAG / Signal K) or bare NMEA log (see the module docstring)."""
+def _has_dated_clock(path) -> bool:
+    with open(path, "r", encoding="ascii", errors="replace") as fh:
+        for line in fh:
+            if ("RMC," in line or "ZDA," in line) and _clock_of(line.strip(), [0.0]) is not None:
+                return True
+    return False
+
+
+def iter_nmea_log(path: str | Path, source: str = "nmea0", max_span_s: float = 2.0) -> Iterator[Record]:
+    """Records of a timestamped (TAG / Signal K) or bare NMEA log (see the module docstring).
+
+    Bare lines between two clock ticks are spread over at most ``max_span_s``; a longer gap
+    between ticks (a clock jump, a pause in the log) is not spread over. When the file has
+    RMC or ZDA, GGA's time of day is used only once a date is known.
+    """
     bare: list[str] = []        # bare lines waiting for the next clock tick
     t_tick: float | None = None
     date_s = [0.0]
+    dated = _has_dated_clock(path)
     last_dt = 1.0
     with open(path, "r", encoding="ascii", errors="replace", newline=None) as fh:
         for raw in fh:
@@ -137,18 +151,23 @@ def iter_nmea_log(path: str | Path, source: str = "nmea0") -> Iterator[Record]:
                 yield Record(ts, "nmea", sentence, source)
                 continue
             clk = _clock_of(sentence, date_s)
+            if clk is not None and dated and date_s[0] == 0.0:
+                clk = None  # a GGA before the first date: wait for RMC / ZDA
+            if clk is not None and t_tick is not None and date_s[0] == 0.0 and clk < t_tick - 43200.0:
+                date_s[0] += 86400.0  # GGA-only log over midnight: the time of day wrapped
+                clk += 86400.0
             if clk is not None and (t_tick is None or clk > t_tick):
-                t0 = t_tick if t_tick is not None else clk
-                span = clk - t0
-                if span > 0:
+                if t_tick is None:
+                    t0, span = clk, 0.0
+                elif clk - t_tick <= max_span_s:
+                    t0, span = t_tick, clk - t_tick
                     last_dt = span
+                else:
+                    t0, span = t_tick, min(last_dt, max_span_s)
                 for k, b in enumerate(bare):
                     yield Record(t0 + span * k / len(bare), "nmea", b, source)
                 bare = []
                 t_tick = clk
-            elif clk is not None and t_tick is not None and clk < t_tick - 43200.0 and date_s[0] == 0.0:
-                # GGA-only log over midnight: the time of day wrapped
-                date_s[0] += 86400.0
             bare.append(sentence)
     if bare:
         t0 = t_tick if t_tick is not None else 0.0

@@ -30,11 +30,12 @@ def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None) -
                 ev = pipe.feed_nmea(rec.payload, rec.t_s, rec.source or "nmea0", t_is_source=True)
             else:
                 m = rec.payload
-                if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and not cfg.links.sysid:
-                    sinks.set_sysid(m.get_srcSystem())
                 if getattr(m, "_link", 0) == 3:
                     continue  # what a companion sent itself: not an input
                 ev = pipe.feed_mavlink(m, rec.t_s)
+                veh = pipe.mavlink.vehicle
+                if veh and not cfg.links.sysid:
+                    sinks.set_sysid(veh["sysid"])
             if ev:
                 sinks.handle(ev)
             if progress and n % 2000 == 0:
