@@ -85,13 +85,13 @@ def _noisy(rng, s):
 
 
 def run_scenario(name: str, noisy: bool = False, duration_s: float = 600.0, warmup_s: float = 300.0,
-                 every_s: float = 1.0, plot_at=(320.0, 420.0, 520.0)):
+                 every_s: float = 1.0, plot_at=(320.0, 420.0, 520.0), ident_over=None, pred_over=None):
     make, over, opt = SCENARIOS[name]
     sim = Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20.0, step_s=0.1, seed=1, **over), make())
-    ident = Identifier(IdentConfig(surge="nonlinear"))
+    ident = Identifier(IdentConfig(**{"surge": "nonlinear", **(ident_over or {})}))
     nod = opt.get("no_doppler", False)
     cur_est = CurrentEstimator(observer=CurrentObserver() if nod else None)
-    pcfg = PredictConfig(rudder_limit_deg=20.0)
+    pcfg = PredictConfig(**{"rudder_limit_deg": 20.0, **(pred_over or {})})
     pred = Predictor(pcfg)
     rng = np.random.default_rng(7)
     rb, pb = math.radians(opt.get("rudder_bias_deg", 0.0)), math.radians(opt.get("roll_bias_deg", 0.0))
@@ -143,6 +143,9 @@ def run_scenario(name: str, noisy: bool = False, duration_s: float = 600.0, warm
                     out[kind + "_roll"] = max(abs(p.max_roll_port_deg - out["roll_port"]),
                                               abs(p.max_roll_stbd_deg - out["roll_stbd"]))
                     paths[kind] = [(tr.north_m + a, tr.east_m + b) for a, b in p.ne_m]
+                # what the pipeline publishes: the model while usable, else the CTRV fall-back
+                pub = "model" if out["usable"] else "ctrv"
+                out["pub"], out["pub_roll"] = out[pub], out[pub + "_roll"]
                 recs.append(out)
                 if any(abs(tr.t_s - ta) < 1e-6 for ta in plot_at):
                     plots.append((tr.t_s, paths, list(zip(n[::20], e[::20]))))
@@ -157,7 +160,10 @@ def _stats(x):
     return float(np.median(x)), float(np.percentile(x, 95))
 
 
-def summarise(results) -> str:
+ROWS = ("model", "pub", "ctrv", "dr")
+
+
+def summarise(results, brief: bool = False) -> str:
     lines = []
     hdr = (f"{'scenario':20s} {'subset':8s} {'pred':5s} {'n':>4s} {'use':>4s} | {'30s med':>7s} {'60s med':>7s} "
            f"{'120s med':>8s} {'p95':>7s} {'med/L':>6s} {'p95/L':>6s} | {'roll med':>8s} {'p95':>5s}")
@@ -171,18 +177,26 @@ def summarise(results) -> str:
             pools[subset] += rs
             if not rs or (subset != "all" and len(rs) < 5):
                 continue
-            for kind in PREDICTORS:
+            for kind in (("model",) if brief else ROWS):
                 lines.append(_row(name, subset, kind, rs))
         lines.append(f"{'':20s} current estimate: {est.set_deg:.2f} deg / {est.drift_kn:.3f} kn ({est.mode}, "
                      f"valid {est.valid})")
     lines.append("-" * len(hdr))
     for subset, rs in pools.items():
         if rs:
-            for kind in PREDICTORS:
+            for kind in ROWS:
                 lines.append(_row("ALL", subset, kind, rs))
     m = _stats([r["model"][120.0] for r in pools["manoeuv"]])[0]
     c = _stats([r["ctrv"][120.0] for r in pools["manoeuv"]])[0]
     lines.append(f"manoeuvring instants: CTRV / model median 120 s error = {c / m:.1f}x (goal >= 5x)")
+    a = _stats([r["model"][120.0] for r in pools["all"]])[0]
+    st = _stats([r["model"][120.0] for r in pools["steady"]])[0]
+    ro = _stats([r["model_roll"] for r in pools["all"]])[0]
+    pu = _stats([r["pub"][120.0] for r in pools["all"]])[0]
+    use = np.mean([r["usable"] for r in pools["all"]])
+    lines.append(f"goals: all {a / L_M:.3f} L (< 0.1), steady {st / L_M:.3f} L (< 0.05), max-roll "
+                 f"{ro:.2f} deg (< 1), manoeuv {c / m:.1f}x (>= 5); usable {use:.2f}, published "
+                 f"{pu / L_M:.3f} L")
     return "\n".join(lines)
 
 
@@ -191,7 +205,7 @@ def _row(name, subset, kind, rs):
     e60 = _stats([r[kind][60.0] for r in rs])[0]
     med, p95 = _stats([r[kind][120.0] for r in rs])
     rmed, rp95 = _stats([r[kind + "_roll"] for r in rs])
-    use = np.mean([r["usable"] for r in rs]) if kind == "model" else 1.0
+    use = np.mean([r["usable"] for r in rs]) if kind in ("model", "pub") else 1.0
     return (f"{name:20s} {subset:8s} {kind:5s} {len(rs):4d} {use:4.2f} | {e30:7.1f} {e60:7.1f} {med:8.1f} "
             f"{p95:7.1f} {med / L_M:6.3f} {p95 / L_M:6.3f} | {rmed:8.2f} {rp95:5.2f}")
 
@@ -223,18 +237,37 @@ def save_plots(results, out: Path) -> None:
         plt.close(fig)
 
 
+def _overrides(items) -> dict:
+    import ast
+    out = {}
+    for it in items:
+        k, _, v = it.partition("=")
+        try:
+            out[k] = ast.literal_eval(v)
+        except (ValueError, SyntaxError):
+            out[k] = v
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench_out", help="directory for PNG plots")
     ap.add_argument("--noisy", action="store_true", help="add sensor noise to the states")
     ap.add_argument("--only", nargs="*", help="scenario names (default: all)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--ident", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="IdentConfig overrides (Python literals), e.g. lam=0.995")
+    ap.add_argument("--pred", nargs="*", default=[], metavar="KEY=VALUE", help="PredictConfig overrides")
+    ap.add_argument("--brief", action="store_true", help="per scenario only the model rows")
     a = ap.parse_args(argv)
     names = a.only or list(SCENARIOS)
+    io, po = _overrides(a.ident), _overrides(a.pred)
     t0 = time.perf_counter()
+    n = len(names)
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
-        results = list(ex.map(run_scenario, names, [a.noisy] * len(names)))
-    print(summarise(results))
+        results = list(ex.map(run_scenario, names, [a.noisy] * n, [600.0] * n, [300.0] * n, [1.0] * n,
+                              [(320.0, 420.0, 520.0)] * n, [io] * n, [po] * n))
+    print(summarise(results, a.brief))
     save_plots(results, Path(a.out))
     print(f"plots in {a.out}/; wall {time.perf_counter() - t0:.0f} s; sensors {'noisy' if a.noisy else 'perfect'}")
     return 0

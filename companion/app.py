@@ -10,10 +10,12 @@ command it sends is MAV_CMD_SET_MESSAGE_INTERVAL (telemetry rates) when configur
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
 import os
+import queue
 import signal
 import sys
 import threading
@@ -24,7 +26,7 @@ from companion.mav import mavlink, make_mav
 from companion.pipeline import Pipeline
 from companion.recording import Recorder
 from companion.session import Sinks
-from companion.transports import LinkUrlError, open_link
+from companion.transports import LinkUrlError, open_link, parse_url
 
 log = logging.getLogger("companion")
 
@@ -59,12 +61,59 @@ def save_model_atomic(path: Path, state: dict) -> None:
 
 def load_model(path: Path) -> dict | None:
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
+        state = json.loads(raw.decode("utf-8"))
     except FileNotFoundError:
         return None
     except (OSError, ValueError) as e:
         log.warning("saved model %s unreadable (%s): starting fresh", path, e)
         return None
+    if not isinstance(state, dict) or not state:
+        log.warning("saved model %s holds no model: starting fresh", path)
+        return None
+    state_digest = hashlib.sha256(raw).hexdigest()[:16]
+    log.info("warm start from %s (sha256 %s)", path, state_digest)
+    return state
+
+
+class _Sender:
+    """Sends packets on one output link from its own thread.
+
+    pymavlink's TCP client reconnects *inside* ``write`` (mavtcp.reconnect: retries with
+    1 s sleeps), so a dropped autopilot link would stall the whole processing loop for
+    seconds per packet. The loop only queues; a full queue (the link is stuck) drops the
+    newest packets and counts them."""
+
+    def __init__(self, link, maxsize: int = 2000) -> None:
+        self.link = link
+        self.dropped = 0
+        self._q: queue.Queue = queue.Queue(maxsize=maxsize)
+        self._t = threading.Thread(target=self._run, name=f"send-{link.name}", daemon=True)
+        self._t.start()
+
+    def send(self, pkt: bytes) -> None:
+        try:
+            self._q.put_nowait(pkt)
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while True:
+            pkt = self._q.get()
+            if pkt is None:
+                return
+            try:
+                self.link.send(pkt)
+            except Exception as e:  # noqa: BLE001 - a sender must never die
+                log.warning("send on %s failed: %s", self.link.name, e)
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        """Flush what is queued (bounded by ``timeout_s``), then end the thread."""
+        try:
+            self._q.put(None, timeout=timeout_s)
+        except queue.Full:
+            pass
+        self._t.join(timeout_s)
 
 
 class StatusLine:
@@ -108,25 +157,54 @@ def _interval_request(mav, target_sys: int, name: str, rate_hz: float):
         target_sys, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / rate_hz, 0, 0, 0, 0, 0)
 
 
+def _check_urls(cfg) -> str | None:
+    """Every link URL parsed before anything starts: the first error as one line, or None."""
+    from sim_bridge.links import UrlError, parse_url as parse_out_url
+    try:
+        for u in list(cfg.links.nmea) + ([cfg.links.mavlink] if cfg.links.mavlink else []) + list(cfg.links.out):
+            parse_url(u)
+        for u in cfg.outputs.nmea_out:
+            parse_out_url(u, default_port=10110, default_baud=4800)
+    except (LinkUrlError, UrlError) as e:
+        return str(e)
+    if not cfg.links.nmea and not cfg.links.mavlink:
+        return "no input: give --nmea URL and/or --mavlink URL"
+    return None
+
+
 def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | None = None,
              stop: threading.Event | None = None, stop_when=None) -> int:
-    """Run until SIGINT/SIGTERM, ``duration_s``, ``stop`` is set or ``stop_when()`` is true."""
+    """Run until SIGINT/SIGTERM, ``duration_s``, ``stop`` is set or ``stop_when()`` is true.
+
+    Exit code 0, 2 for a user mistake (bad URL, an output that cannot be opened: one line on
+    stderr, nothing started), 1 for an internal error (logged, state still saved)."""
     stop = stop or threading.Event()
     out = cfg.outputs
+    err = _check_urls(cfg)
+    if err:
+        print(f"companion run: {err}", file=sys.stderr)
+        return 2
+    sysid = cfg.links.sysid or 1
+    sinks = recorder = None
+    try:
+        sinks = Sinks(out, sysid=sysid)
+        recorder = Recorder(out.tlog or None, out.nmea_capture or None, sysid=sysid)
+    except OSError as e:
+        if sinks is not None:
+            sinks.close()
+        print(f"companion run: cannot open {e.filename or 'an output file'}: {e.strerror or e}", file=sys.stderr)
+        return 2
     model_path = Path(out.model_file) if out.model_file else default_model_file(cfg.ship.name)
     ident_state = None if fresh else load_model(model_path)
-    if ident_state is not None:
-        log.info("warm start from %s", model_path)
     try:
         pipe = Pipeline(cfg, ident_state)
     except (KeyError, ValueError, TypeError) as e:
         log.warning("saved model %s does not fit this configuration (%s): starting fresh", model_path, e)
         pipe = Pipeline(cfg, None)
-    sysid = cfg.links.sysid or 1
-    sinks = Sinks(out, sysid=sysid)
-    recorder = Recorder(out.tlog or None, out.nmea_capture or None, sysid=sysid)
 
     links = []
+    outs = []
+    nmea_outs = []
     try:
         for k, url in enumerate(cfg.links.nmea):
             links.append(("nmea", k, open_link(url, "nmea", name=f"nmea{k}")))
@@ -135,19 +213,16 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
             mav_link = open_link(cfg.links.mavlink, "mavlink", name="mav", source_system=sysid)
             links.append(("mavlink", 0, mav_link))
         outs = [open_link(u, "mavlink", name=f"out{k}", source_system=sysid) for k, u in enumerate(cfg.links.out)]
-        nmea_outs = []
         if out.nmea_out:
             from sim_bridge.links import open_link as open_out_link
-            nmea_outs = [open_out_link(u, default_port=10110, default_baud=4800) for u in out.nmea_out]
+            for u in out.nmea_out:
+                nmea_outs.append(open_out_link(u, default_port=10110, default_baud=4800))
     except (LinkUrlError, ValueError, OSError) as e:
         print(f"companion run: {e}", file=sys.stderr)
-        for _, _, ln in links:
+        for ln in [ln for _, _, ln in links] + outs:
             ln.stop()
-        sinks.close()
-        recorder.close()
-        return 2
-    if not links:
-        print("companion run: no input: give --nmea URL and/or --mavlink URL", file=sys.stderr)
+        for o in nmea_outs:
+            o.close()
         sinks.close()
         recorder.close()
         return 2
@@ -159,12 +234,18 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, _term)
 
-    def send(packets: list[bytes], t_log: float) -> None:
+    mav_sender = _Sender(mav_link) if mav_link is not None else None
+    out_senders = [_Sender(o) for o in outs]
+
+    def send(packets: list[bytes], t_log: float, autopilot_only: bool = False) -> None:
+        """Advisory packets go to the autopilot link and every extra output; commands to
+        the autopilot (``autopilot_only``) never to the outputs (a ground station)."""
         for pkt in packets:
-            if mav_link is not None:
-                mav_link.send(pkt)
-            for o in outs:
-                o.send(pkt)
+            if mav_sender is not None:
+                mav_sender.send(pkt)
+            if not autopilot_only:
+                for o in out_senders:
+                    o.send(pkt)
             recorder.mavlink_out(t_log, pkt)
 
     status = StatusLine(quiet)
@@ -187,6 +268,8 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
             for kind, k, ln in links:
                 for t_rx, payload in ln.drain():
                     batch.append((t_rx, kind, k, payload))
+            for o in outs:
+                o.drain()  # what ground stations send back is not an input; keep the queue empty
             if not batch:
                 time.sleep(0.005)
             batch.sort(key=lambda b: b[0])  # stable: equal times keep link order
@@ -223,7 +306,7 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
                     and now >= next_req):
                 next_req = now + 30.0  # re-request: an autopilot reboot forgets intervals
                 send([_interval_request(mav_enc, vehicle_sysid, n, cfg.links.request_rate_hz).pack(mav_enc)
-                      for n in REQUESTED_MESSAGES], quantise_time(now))
+                      for n in REQUESTED_MESSAGES], quantise_time(now), autopilot_only=True)
             if now >= next_save:
                 next_save = now + 60.0
                 _save(model_path, pipe)
@@ -238,26 +321,34 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
         rc = 1
     finally:
         status.end()
+        for s in ([mav_sender] if mav_sender is not None else []) + out_senders:
+            s.stop()
         for _, _, ln in links:
             ln.stop()
         for o in outs:
             o.stop()
         for o in nmea_outs:
             o.close()
-        _save(model_path, pipe)
+        saved = _save(model_path, pipe)
         sinks.close()
         recorder.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
-    log.info("companion: %d NMEA lines, %d MAVLink messages, %d states, %d predictions; model saved to %s",
-             counts["nmea"], counts["mavlink"], pipe.n_states, pipe.n_predictions, model_path)
+    dropped = sum(s.dropped for s in ([mav_sender] if mav_sender is not None else []) + out_senders)
+    log.info("companion: %d NMEA lines, %d MAVLink messages, %d states, %d predictions%s; %s",
+             counts["nmea"], counts["mavlink"], pipe.n_states, pipe.n_predictions,
+             f", {dropped} packets not sent (output stuck)" if dropped else "",
+             f"model saved to {model_path}" if saved else "model not saved (nothing identified)")
     return rc
 
 
-def _save(path: Path, pipe: Pipeline) -> None:
+def _save(path: Path, pipe: Pipeline) -> bool:
+    """Save the identified model (atomically); True when written."""
     if pipe.ident is None or pipe.n_states == 0:
-        return
+        return False
     try:
         save_model_atomic(path, pipe.ident.to_dict())
     except OSError as e:
         log.warning("cannot save the model to %s: %s", path, e)
+        return False
+    return True

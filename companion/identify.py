@@ -24,6 +24,29 @@ Surge (table 4.4, dimensional): ``constant`` (u[k+1] = u[k]) or ``nonlinear`` (e
 delta form on internally scaled regressors (so P0 = 5000 I suits every column), with
 directional forgetting and ELS available (thesis ch. VI recommendation).
 
+Nonlinear steering terms (thesis ch. VI backlog, DESIGN.md sec. 9: "nonlinear
+(linear-in-parameters) steering terms for high-bandwidth maneuvers"): ``lateral_terms`` appends
+products of the prime-I states to every lateral regressor, e.g. the cubic hull terms of the
+Abkowitz / Son-Nomoto form (``vvv``, ``rrr``, ``vvr``, ``vrr``, ...) or second-order modulus
+terms (``|v|v``, ``|r|r``, ...); ``phi_U2`` is the roll restoring moment's speed dependence
+(rho g nabla GM is dimensional, so its prime-I coefficient scales as (U0/U)^2). They stay linear
+in the parameters, so the same MISO ELS estimates them, and the prediction integrates the same
+regressor. A linear model with 20 s forgetting re-linearises about each turn and over-predicts
+turn and heel after every helm reversal at 20 deg; with the terms one model holds over the
+whole envelope. Eigenvalues, A, B, biases and Nomoto K, T are those of the linear part (the
+linearisation about straight running).
+
+Surge (eq. 2.6) may take ``surge_terms`` too: ``vv`` (v^2, the hull's X_vv, missing from 2.6)
+and ``un`` (u |n|: thrust falls with the advance ratio, K_T = a - b J).
+
+Usability (``IdentifiedModel.usable``, what the predictor trusts): a latch with hysteresis.
+It sets once the eigenvalues have been steady over ``converge_window_s`` (the ``converged``
+flag, unchanged) and the one-step prediction residual of every output is small relative to its
+signal (``usable_set_nrmse``); it then stays set while the model adapts (a forgetting estimator
+on a nonlinear ship never stops moving its eigenvalues) and clears only on a divergence reset,
+non-finite parameters, or a residual that degrades beyond ``usable_clear_nrmse``. A model with
+a fast unstable mode (real part above ``usable_max_growth_1ps``) is not usable while it lasts.
+
 Twin rudders/shafts: ``ShipState.delta_rad``, ``delta_sq_rad2`` and ``n_abs_n_rpm2`` are already
 the superposed inputs (eq. 2.1, 2.2), so nothing else is needed here.
 """
@@ -33,6 +56,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import asdict, dataclass, field, fields
+from typing import ClassVar
 
 import numpy as np
 
@@ -45,7 +69,29 @@ MODELS = {
     "sway_yaw": (("v", "r"), ("v", "r")),
     "sway_roll_yaw": (("v", "p", "r"), ("v", "p", "r", "phi")),
 }
-SURGE_TERMS = ("f1", "f2", "f3", "f4", "g1", "g2", "e0")
+SURGE_TERMS = ("f1", "f2", "f3", "f4", "g1", "g2", "e0")     # eq. 2.6, e0 last
+
+# Nonlinear lateral regressors on prime-I states (v, p, r, phi) = (v/U, pL/U, rL/U, phi) at
+# speed U (U0 the service speed). Scalar functions: the predictor's fast path calls them too.
+LATERAL_TERMS = {
+    "vvv": lambda v, p, r, f, k: v * v * v,
+    "rrr": lambda v, p, r, f, k: r * r * r,
+    "vvr": lambda v, p, r, f, k: v * v * r,
+    "vrr": lambda v, p, r, f, k: v * r * r,
+    "vvphi": lambda v, p, r, f, k: v * v * f,
+    "vphiphi": lambda v, p, r, f, k: v * f * f,
+    "rrphi": lambda v, p, r, f, k: r * r * f,
+    "rphiphi": lambda v, p, r, f, k: r * f * f,
+    "|v|v": lambda v, p, r, f, k: abs(v) * v,
+    "|r|r": lambda v, p, r, f, k: abs(r) * r,
+    "|v|r": lambda v, p, r, f, k: abs(v) * r,
+    "|r|v": lambda v, p, r, f, k: abs(r) * v,
+    "|phi|phi": lambda v, p, r, f, k: abs(f) * f,
+    # k = (U0/U)^2: roll restoring W' GM' phi with W' proportional to 1/U^2 (containership.md 1.5)
+    "phi_U2": lambda v, p, r, f, k: f * (k - 1.0),
+}
+# Extra surge regressors (scaled like surge_regressor): v^2 (X_vv) and u |n| (K_T = a - b J)
+SURGE_EXTRA = ("vv", "un")
 
 
 @dataclass
@@ -81,10 +127,26 @@ class IdentConfig:
     min_converge_s: float = 10.0
     input_hold: str = "mean"         # zoh: delta[k-1]; mean: (delta[k-1] + delta[k]) / 2 (servo moves in a step)
     roll_row: str = "trapezoid"      # a-priori phi row in the augmented F: euler [0 tau 0 1] | trapezoid
+    lateral_terms: tuple[str, ...] = ()   # nonlinear steering terms (LATERAL_TERMS), thesis ch. VI
+    surge_terms: tuple[str, ...] = ()     # extra surge terms (SURGE_EXTRA)
+    usable_tc_s: float = 30.0        # residual statistics time constant (usability)
+    usable_set_nrmse: float = 0.5    # residual RMS / signal RMS below this (each output) to set
+    usable_clear_nrmse: float = 1.5  # ... above this (any output, with excitation) clears it
+    usable_max_growth_1ps: float = 0.01   # a mode growing faster than this is not usable
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise ValueError(f"identify.model must be one of {sorted(MODELS)}, got {self.model!r}")
+        self.lateral_terms = tuple(self.lateral_terms)
+        self.surge_terms = tuple(self.surge_terms)
+        bad = [t for t in self.lateral_terms if t not in LATERAL_TERMS]
+        if bad:
+            raise ValueError(f"identify.lateral_terms: unknown {bad}; known: {sorted(LATERAL_TERMS)}")
+        bad = [t for t in self.surge_terms if t not in SURGE_EXTRA]
+        if bad:
+            raise ValueError(f"identify.surge_terms: unknown {bad}; known: {list(SURGE_EXTRA)}")
+        if "p" not in MODELS[self.model][1] and any("phi" in t for t in self.lateral_terms):
+            raise ValueError("identify.lateral_terms with phi need the sway_roll_yaw model")
         if self.surge not in ("constant", "nonlinear"):
             raise ValueError("identify.surge must be 'constant' or 'nonlinear'")
         if self.length_m <= 0 or self.u0_mps <= 0 or self.h_s <= 0:
@@ -128,11 +190,39 @@ def augmented_F(A_p: np.ndarray, outputs, states, tau: float, roll_row: str = "e
     return F
 
 
-def continuous_from_discrete(F: np.ndarray, G: np.ndarray, E: np.ndarray, tau: float):
-    """A, B, E of the ZOH-equivalent continuous model: logm of the augmented transition matrix
-    [[F G E], [0 1 0], [0 0 1]] divided by tau (eq. 4.10). Falls back to Euler if logm fails."""
-    from scipy.linalg import logm
+def continuous_from_discrete(F: np.ndarray, G: np.ndarray, E: np.ndarray, tau: float, eig=None):
+    """A, B, E of the ZOH-equivalent continuous model (eq. 4.10): A = log(F) / tau and, since
+    G = tau phi1(A tau) B with phi1(x) = (e^x - 1)/x, B = phi1(A tau)^-1 G / tau (E likewise).
+
+    Computed on the eigen-decomposition F = V diag(mu) V^-1 (``eig`` = (mu, V) if already
+    known): log F = V diag(log mu) V^-1, phi1(A tau)^-1 = V diag(log mu / (mu - 1)) V^-1. That is
+    the same matrix logarithm as scipy's logm of [[F G E], [0 1 0], [0 0 1]] for a diagonalisable
+    F, at a fraction of the cost (a 4x4 eig instead of a 6x6 Schur-Pade logm, ~100x faster: the
+    snapshot runs at 1 Hz and 6 simulated hours must run fast). Falls back to logm when V is
+    ill-conditioned (nearly defective F), and to Euler when the logarithm is not real."""
     n = F.shape[0]
+    try:
+        mu, V = eig if eig is not None else np.linalg.eig(F)
+        if not (np.all(np.isfinite(mu)) and np.all(np.abs(mu) > 1e-12)) or np.linalg.cond(V) > 1e8:
+            raise np.linalg.LinAlgError("ill-conditioned eigenvectors")
+        mu = mu.astype(complex)
+        if np.any((np.abs(mu.imag) < 1e-12) & (mu.real < 0)):
+            raise ValueError("negative real eigenvalue: no real logarithm")
+        lmu = np.log(mu)
+        d = mu - 1.0
+        small = np.abs(d) < 1e-6
+        g = np.where(small, 1.0 - d / 2.0 + d * d / 3.0, lmu / np.where(small, 1.0, d))
+        Vi = np.linalg.inv(V)
+        A = (V * lmu) @ Vi
+        W = (V * g) @ Vi
+        BE = W @ np.column_stack([G, E])
+        sc = max(1.0, float(np.abs(A).max()))
+        if np.abs(A.imag).max() > 1e-8 * sc or np.abs(BE.imag).max() > 1e-8 * max(1.0, float(np.abs(BE).max())):
+            raise ValueError("complex logarithm")
+        return A.real / tau, BE[:, 0].real / tau, BE[:, 1].real / tau
+    except (ValueError, np.linalg.LinAlgError):
+        pass
+    from scipy.linalg import logm
     M = np.eye(n + 2)
     M[:n, :n] = F
     M[:n, n] = G
@@ -147,9 +237,10 @@ def continuous_from_discrete(F: np.ndarray, G: np.ndarray, E: np.ndarray, tau: f
         return (F - np.eye(n)) / tau, G / tau, E / tau
 
 
-def discrete_eigenvalues(F: np.ndarray, tau: float, U_mps: float, L_m: float) -> np.ndarray:
-    """Continuous dimensional eigenvalues log(mu)/tau * U/L of discrete F (eq. 4.10), sorted."""
-    mu = np.linalg.eigvals(F).astype(complex)
+def discrete_eigenvalues(F: np.ndarray, tau: float, U_mps: float, L_m: float, mu=None) -> np.ndarray:
+    """Continuous dimensional eigenvalues log(mu)/tau * U/L of discrete F (eq. 4.10), sorted
+    (``mu``: the eigenvalues of F if already known)."""
+    mu = (np.linalg.eigvals(F) if mu is None else np.asarray(mu)).astype(complex)
     mu[mu == 0] = 1e-300
     return np.sort_complex(np.log(mu) / tau * (U_mps / L_m))
 
@@ -202,7 +293,10 @@ class IdentifiedModel:
     ``A_p`` (n_out x n_states), ``B_p``, ``e0_p``: prime-I continuous-rate parameters (delta form);
     ``C``/``eps``: ELS noise coefficients and latest posterior residuals per output;
     ``A``/``B``: dimensional continuous matrices (logm, eq. 4.10) in state order ``states``;
-    ``eig``: their eigenvalues (1/s); biases in rad (measured = true + bias).
+    ``eig``: their eigenvalues (1/s); biases in rad (measured = true + bias);
+    ``terms``/``N_p``: nonlinear steering terms and their prime-I rate coefficients
+    (n_out x n_terms); ``surge_terms``: extra surge regressors; ``nrmse``: per-output one-step
+    residual RMS relative to the signal RMS (usability).
     """
 
     kind: str
@@ -235,21 +329,36 @@ class IdentifiedModel:
     usable: bool
     status: str
     n_updates: int
+    terms: tuple = ()
+    N_p: np.ndarray = field(default_factory=lambda: _ro(np.zeros((0, 0))))
+    surge_terms: tuple = ()
+    nrmse: dict = field(default_factory=dict)
 
     # -- PredictionModel -------------------------------------------------------------------
+    prime_I: ClassVar[bool] = True   # lateral_step takes the next step's speed (U1_mps)
+
     def lateral_step(self, v: float, p: float, r: float, phi: float, delta_R_rad: float,
-                     U_mps: float, first: bool) -> tuple[float, float, float]:
-        """[v p r][k+1] (eq. 4.15-4.19): x' += tau (A' x' + B' delta + e0' [+ C eps if first])."""
+                     U_mps: float, first: bool, U1_mps: float | None = None) -> tuple[float, float, float]:
+        """[v p r][k+1] (eq. 4.15-4.19): x' += tau (A' x' + B' delta + e0' + N' t(x')
+        [+ C eps if first]), tau = h U / L. The new prime state is converted back to dimensional
+        units at ``U1_mps`` (the speed at k+1, if known) rather than at U: v' = v/U is what the
+        regression estimated, so with the speed falling in a turn converting at the old speed
+        would inflate v and r by U[k]/U[k+1] every step."""
         U = max(U_mps, 1e-3)
         L = self.length_m
         tau = self.h_s * U / L
         vals = {"v": v / U, "p": p * L / U, "r": r * L / U, "phi": phi}
         x = np.array([vals[s] for s in self.states])
         rate = self.A_p @ x + self.B_p * delta_R_rad + self.e0_p
+        if self.terms:
+            k = (self.u0_mps / U) ** 2
+            a = (vals["v"], vals.get("p", 0.0), vals["r"], vals.get("phi", 0.0), k)
+            rate = rate + self.N_p @ np.array([LATERAL_TERMS[t](*a) for t in self.terms])
         if first and self.C.size:
             rate = rate + np.sum(self.C * self.eps, axis=1)
         out = {"v": v, "p": 0.0 if "p" not in self.outputs else p, "r": r}
-        back = {"v": U, "p": U / L, "r": U / L}
+        Ub = U1_mps if (U1_mps is not None and U1_mps > 1e-3) else U
+        back = {"v": Ub, "p": Ub / L, "r": Ub / L}
         for i, o in enumerate(self.outputs):
             out[o] = (vals[o] + tau * float(rate[i])) * back[o]
         return out["v"], out["p"], out["r"]
@@ -260,7 +369,7 @@ class IdentifiedModel:
         if self.surge_kind == "constant":
             return u
         s = surge_regressor(u, v, r, delta_sq_rad2, n_abs_n_rpm2, self.u0_mps, self.length_m,
-                            self.n_ref_rpm)
+                            self.n_ref_rpm, self.surge_terms)
         acc = float(self.surge_a @ s)
         if first and self.surge_C.size:
             acc += float(self.surge_C @ self.surge_eps)
@@ -276,14 +385,18 @@ class IdentifiedModel:
                 out[f"f_{o}_{s}"] = float((1.0 if o == s else 0.0) + tau0 * self.A_p[i, j])
             out[f"g_{o}"] = float(tau0 * self.B_p[i])
             out[f"e0_{o}"] = float(tau0 * self.e0_p[i])
+            for j, t in enumerate(self.terms):
+                out[f"n_{o}_{t}"] = float(tau0 * self.N_p[i, j])
             for k in range(self.C.shape[1]):
                 out[f"c_{o}_{k + 1}"] = float(self.C[i, k])
         if self.surge_kind == "nonlinear":
             L, U0, h, nr = self.length_m, self.u0_mps, self.h_s, self.n_ref_rpm
             a = self.surge_a
             k = h * U0 * U0 / L                     # du per step per unit scaled acceleration
-            scale = (1.0 / U0, 1.0 / U0 ** 2, L / U0 ** 2, L * L / U0 ** 2, 1.0, 1.0 / nr ** 2, 1.0)
-            for name, ai, si in zip(SURGE_TERMS, a, scale):
+            scale = (1.0 / U0, 1.0 / U0 ** 2, L / U0 ** 2, L * L / U0 ** 2, 1.0, 1.0 / nr ** 2) \
+                + tuple(_SURGE_EXTRA_SCALE[t](U0, nr) for t in self.surge_terms) + (1.0,)
+            names = SURGE_TERMS[:-1] + self.surge_terms + SURGE_TERMS[-1:]
+            for name, ai, si in zip(names, a, scale):
                 out[f"surge_{name}"] = float(k * ai * si + (1.0 if name == "f1" else 0.0))
             for kk in range(self.surge_C.shape[0]):
                 out[f"surge_c_{kk + 1}"] = float(self.surge_C[kk])
@@ -305,13 +418,28 @@ class IdentifiedModel:
             row[f"trace_{k}"] = float(v)
         for k, v in self.conds.items():
             row[f"cond_{k}"] = float(v)
+        for k, v in self.nrmse.items():
+            row[f"nrmse_{k}"] = float(v)
         return row
 
 
-def surge_regressor(u, v, r, dsq, nn, U0, L, n_ref):
-    """Scaled eq. 2.6 regressor [u, |u|u, v r, r^2, delta^2, |n|n, 1] (numerics: ~O(1) each)."""
-    return np.array([u / U0, abs(u) * u / U0 ** 2, v * r * L / U0 ** 2, r * r * L * L / U0 ** 2,
-                     dsq, nn / n_ref ** 2, 1.0])
+def surge_regressor(u, v, r, dsq, nn, U0, L, n_ref, extra=()):
+    """Scaled eq. 2.6 regressor [u, |u|u, v r, r^2, delta^2, |n|n, extra..., 1] (numerics: ~O(1)
+    each). ``extra``: ``vv`` = v^2 / U0^2, ``un`` = u |n| / (U0 n_ref) with |n| = sqrt|n|n|
+    (one shaft's equivalent; twin shafts scale the coefficient only)."""
+    base = [u / U0, abs(u) * u / U0 ** 2, v * r * L / U0 ** 2, r * r * L * L / U0 ** 2,
+            dsq, nn / n_ref ** 2]
+    for t in extra:
+        if t == "vv":
+            base.append(v * v / U0 ** 2)
+        else:  # "un"
+            base.append(u * math.copysign(math.sqrt(abs(nn)), nn) / (U0 * n_ref))
+    base.append(1.0)
+    return np.array(base)
+
+
+# per unit of the scaled extra regressor, the dimensional regressor's scale (discrete_params)
+_SURGE_EXTRA_SCALE = {"vv": lambda U0, nr: 1.0 / U0 ** 2, "un": lambda U0, nr: 1.0 / (U0 * nr)}
 
 
 # ---- the identifier ------------------------------------------------------------------------
@@ -322,12 +450,16 @@ class Identifier:
     def __init__(self, cfg: IdentConfig | None = None) -> None:
         self.cfg = cfg = cfg if cfg is not None else IdentConfig()
         self.outputs, self.states = MODELS[cfg.model]
+        self.terms = tuple(cfg.lateral_terms)
+        self._term_fns = tuple(LATERAL_TERMS[t] for t in self.terms)
         bias_on = {"v": cfg.bias_v, "p": cfg.bias_p, "r": cfg.bias_r}
         self.bias_rows = np.array([bias_on[o] for o in self.outputs])
-        ns = len(self.states)
+        ns, nt = len(self.states), len(self.terms)
         ecfg = cfg.lateral_els()
-        self.est = [MisoEstimator(ns + 1 + int(b), ecfg) for b in self.bias_rows]
-        self.surge_est = MisoEstimator(len(SURGE_TERMS), cfg.surge_els()) \
+        # regressor [states, delta, terms, 1]: the bias column last so it can be left off
+        self.est = [MisoEstimator(ns + 1 + nt + int(b), ecfg) for b in self.bias_rows]
+        self.surge_names = SURGE_TERMS[:-1] + tuple(cfg.surge_terms) + SURGE_TERMS[-1:]
+        self.surge_est = MisoEstimator(len(self.surge_names), cfg.surge_els()) \
             if cfg.surge == "nonlinear" else None
         self._need = {"u_mps", "r_radps", "delta_rad"}
         if "v" in self.states:
@@ -338,7 +470,7 @@ class Identifier:
             self._need |= {"v_mps", "delta_sq_rad2", "n_abs_n_rpm2"}
         self._need_t = tuple(sorted(self._need))
         self._prev: tuple | None = None
-        self._x = np.zeros(ns + 2)
+        self._x = np.zeros(ns + 2 + nt)
         self.t_s = math.nan
         self.n_states = 0
         self.n_invalid = 0
@@ -347,6 +479,14 @@ class Identifier:
         self._eig_hist: deque = deque()
         self._converged = False
         self._converged_since = math.nan
+        # usability: exponentially weighted prior-error and signal second moments per output
+        n_out = len(self.outputs) + (1 if self.surge_est is not None else 0)
+        self._e2 = np.zeros(n_out)
+        self._y2 = np.zeros(n_out)
+        self._usable = False
+        self._n_div_seen = 0
+        self._max_growth = math.nan
+        self._cache: tuple[int, IdentifiedModel] | None = None
 
     # -- data ------------------------------------------------------------------------------
     def update(self, state: ShipState) -> bool:
@@ -372,9 +512,15 @@ class Identifier:
             xs["p"] = state.p_radps * L / U
             xs["phi"] = state.phi_rad
         x_now = [xs[s] for s in self.states]
+        if self._term_fns:
+            k = (cfg.u0_mps / U) ** 2
+            a = (xs.get("v", 0.0), xs.get("p", 0.0), xs["r"], xs.get("phi", 0.0), k)
+            t_now = [f(*a) for f in self._term_fns]
+        else:
+            t_now = ()
         cur = (state.t_s, U, x_now, state.delta_rad, u, v, r,
                state.delta_sq_rad2 if self.surge_est is not None else 0.0,
-               state.n_abs_n_rpm2 if self.surge_est is not None else 0.0)
+               state.n_abs_n_rpm2 if self.surge_est is not None else 0.0, t_now)
         prev = self._prev
         self._prev = cur
         self.t_s = state.t_s
@@ -385,20 +531,31 @@ class Identifier:
             self.n_gaps += 1
             return False
         tau = dt * 0.5 * (U + prev[1]) / L
-        ns = len(self.states)
+        ns, nt = len(self.states), len(self.terms)
         x = self._x
         x[:ns] = prev[2]
         x[ns] = prev[3] if cfg.input_hold == "zoh" else 0.5 * (prev[3] + state.delta_rad)
-        x[ns + 1] = 1.0
+        x[ns + 1: ns + 1 + nt] = prev[9]
+        x[ns + 1 + nt] = 1.0
+        a_w = min(1.0, dt / cfg.usable_tc_s) if cfg.usable_tc_s > 0 else 1.0
+        e2, y2 = self._e2, self._y2
         for i, o in enumerate(self.outputs):
             j = self.states.index(o)
             y = (x_now[j] - prev[2][j]) / tau
             est = self.est[i]
-            est.update(x[: est.n_base], y)
+            e = est.update(x[: est.n_base], y)
+            if math.isfinite(e):
+                e2[i] += a_w * (e * e - e2[i])
+                y2[i] += a_w * (y * y - y2[i])
         if self.surge_est is not None:
             s = surge_regressor(prev[4], prev[5], prev[6], prev[7], prev[8], cfg.u0_mps, L,
-                                cfg.n_ref_rpm)
-            self.surge_est.update(s, (u - prev[4]) / dt * L / cfg.u0_mps ** 2)
+                                cfg.n_ref_rpm, cfg.surge_terms)
+            # surge: the signal is the acceleration about its mean (a constant e0 is trivial)
+            y = (u - prev[4]) / dt * L / cfg.u0_mps ** 2
+            e = self.surge_est.update(s, y)
+            if math.isfinite(e):
+                e2[-1] += a_w * (e * e - e2[-1])
+                y2[-1] += a_w * (y * y - y2[-1])
         self.n_updates += 1
         if self.n_updates % max(1, int(round(1.0 / cfg.h_s))) == 0:
             self._track_convergence()
@@ -406,29 +563,39 @@ class Identifier:
 
     # -- parameters ------------------------------------------------------------------------
     def _lateral_params(self):
-        ns = len(self.states)
+        """(A_p, B_p, e0_p, C, eps, N_p) from the estimators (layout [states, delta, terms, 1])."""
+        ns, nt = len(self.states), len(self.terms)
         no = len(self.outputs)
         nc = self.cfg.nc
         A_p = np.zeros((no, ns))
         B_p = np.zeros(no)
         e0_p = np.zeros(no)
+        N_p = np.zeros((no, nt))
         C = np.zeros((no, nc))
         eps = np.zeros((no, nc))
         for i, est in enumerate(self.est):
             th = est.theta
             A_p[i] = th[:ns]
             B_p[i] = th[ns]
+            N_p[i] = th[ns + 1: ns + 1 + nt]
             if self.bias_rows[i]:
-                e0_p[i] = th[ns + 1]
+                e0_p[i] = th[ns + 1 + nt]
             C[i] = th[est.n_base:]
             eps[i] = est.eps
-        return A_p, B_p, e0_p, C, eps
+        return A_p, B_p, e0_p, C, eps, N_p
 
     def _eigs(self, A_p: np.ndarray) -> np.ndarray:
         cfg = self.cfg
         tau0 = cfg.h_s * cfg.u0_mps / cfg.length_m
         F = augmented_F(A_p, self.outputs, self.states, tau0, cfg.roll_row)
         return discrete_eigenvalues(F, tau0, cfg.u0_mps, cfg.length_m)
+
+    def nrmse(self) -> np.ndarray:
+        """Per output (lateral, then surge) one-step prior-error RMS / signal RMS over the last
+        ``usable_tc_s`` (exponentially weighted); nan before any signal."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self._y2 > 0, np.sqrt(self._e2 / np.where(self._y2 > 0, self._y2, 1.0)),
+                            math.nan)
 
     def _track_convergence(self) -> None:
         cfg = self.cfg
@@ -438,7 +605,8 @@ class Identifier:
         h.append((t, lam))
         while h and h[0][0] < t - cfg.converge_window_s - 1e-9:
             h.popleft()
-        ok = bool(np.all(np.isfinite(lam))) and len(h) > 1 \
+        finite = bool(np.all(np.isfinite(lam)))
+        ok = finite and len(h) > 1 \
             and h[-1][0] - h[0][0] >= cfg.converge_window_s - cfg.h_s - 1e-9 \
             and self.n_updates * cfg.h_s >= cfg.min_converge_s
         if ok:
@@ -450,15 +618,76 @@ class Identifier:
         if ok and not self._converged:
             self._converged_since = t
         self._converged = ok
+        self._max_growth = self._local_growth() if finite else math.inf
+        self._update_usable(finite)
+
+    def _local_growth(self) -> float:
+        """Largest real part (1/s) of the model linearised about the present state: A' plus the
+        nonlinear terms' Jacobian N' dt/dx' (numerical). Without terms it is the eigenvalue of
+        the linear model; with them the linear part alone (the linearisation about straight
+        running) may be unstable while the model is stable where the ship is."""
+        cfg = self.cfg
+        A_p, *_, N_p = self._lateral_params()
+        U = cfg.u0_mps
+        if self.terms and self._prev is not None:
+            U, x = self._prev[1], dict(zip(self.states, self._prev[2]))
+            a = [x.get("v", 0.0), x.get("p", 0.0), x["r"], x.get("phi", 0.0)]
+            k = (cfg.u0_mps / U) ** 2
+            col = {"v": 0, "p": 1, "r": 2, "phi": 3}
+            J = np.zeros((len(self.terms), len(self.states)))
+            h = 1e-6
+            for j, s in enumerate(self.states):
+                lo, hi = list(a), list(a)
+                lo[col[s]] -= h
+                hi[col[s]] += h
+                J[:, j] = [(f(*hi, k) - f(*lo, k)) / (2 * h) for f in self._term_fns]
+            A_p = A_p + N_p @ J
+        tau0 = cfg.h_s * cfg.u0_mps / cfg.length_m
+        F = augmented_F(A_p, self.outputs, self.states, tau0, cfg.roll_row)
+        if not np.all(np.isfinite(F)):
+            return math.inf
+        return float(np.max(discrete_eigenvalues(F, tau0, U, cfg.length_m).real))
+
+    def _update_usable(self, finite: bool) -> None:
+        """The usability latch (see the module docstring): set on convergence with small
+        residuals, cleared on divergence, non-finite parameters or a badly degraded residual."""
+        cfg = self.cfg
+        n_div = sum(e.n_divergences for e in self.est)
+        if self.surge_est is not None:
+            n_div += self.surge_est.n_divergences
+        nr = self.nrmse()
+        excited = self._y2 > 0
+        if n_div != self._n_div_seen or not finite:
+            self._n_div_seen = n_div
+            self._usable = False
+        elif self._usable:
+            if np.any(excited & (nr > cfg.usable_clear_nrmse)):
+                self._usable = False
+        elif self._converged and np.all(excited) and np.all(nr < cfg.usable_set_nrmse):
+            self._usable = True
 
     @property
     def converged(self) -> bool:
         return self._converged
 
+    @property
+    def usable(self) -> bool:
+        """The latch, gated by stability: no mode growing faster than usable_max_growth_1ps."""
+        return self._usable and self._max_growth <= self.cfg.usable_max_growth_1ps
+
     def snapshot(self) -> IdentifiedModel:
+        """The current model; cached until the next ``update`` (snapshot and params_row are both
+        called at 1 Hz by the pipeline)."""
+        if self._cache is not None and self._cache[0] == self.n_states:
+            return self._cache[1]
+        m = self._snapshot()
+        self._cache = (self.n_states, m)
+        return m
+
+    def _snapshot(self) -> IdentifiedModel:
         cfg = self.cfg
         L, U0 = cfg.length_m, cfg.u0_mps
-        A_p, B_p, e0_p, C, eps = self._lateral_params()
+        A_p, B_p, e0_p, C, eps, N_p = self._lateral_params()
         tau0 = cfg.h_s * U0 / L
         F = augmented_F(A_p, self.outputs, self.states, tau0, cfg.roll_row)
         ns = len(self.states)
@@ -471,17 +700,25 @@ class Identifier:
             ip, iphi = self.states.index("p"), self.states.index("phi")
             G[iphi] += 0.5 * tau0 * G[ip]
             E[iphi] += 0.5 * tau0 * E[ip]
-        Ac_p, Bc_p, _ = continuous_from_discrete(F, G, E, tau0)
+        try:
+            ev = np.linalg.eig(F) if np.all(np.isfinite(F)) else None
+        except np.linalg.LinAlgError:
+            ev = None
+        if ev is not None:
+            Ac_p, Bc_p, _ = continuous_from_discrete(F, G, E, tau0, ev)
+            eig = discrete_eigenvalues(F, tau0, U0, L, ev[0])
+        else:
+            Ac_p, Bc_p = np.full((ns, ns), math.nan), np.full(ns, math.nan)
+            eig = np.full(ns, math.nan, dtype=complex)
         S = prime_scale(self.states, U0, L)
         A = (U0 / L) * (Ac_p * S[None, :]) / S[:, None]
         B = (U0 / L) * Bc_p / S
-        eig = discrete_eigenvalues(F, tau0, U0, L)
         K, T = nomoto_KT(A, B, self.states.index("r"))
         A_phi = A_p[:, self.states.index("phi")] if "phi" in self.states else None
         db, pb = sensor_biases(B_p, A_phi, e0_p, self.bias_rows)
         traces = {o: e.trace for o, e in zip(self.outputs, self.est)}
         conds = {o: e.cond for o, e in zip(self.outputs, self.est)}
-        sa = np.zeros(len(SURGE_TERMS))
+        sa = np.zeros(len(self.surge_names))
         sC = np.zeros(0)
         seps = np.zeros(0)
         statuses = [f"{o}:{e.status}" for o, e in zip(self.outputs, self.est)]
@@ -493,10 +730,16 @@ class Identifier:
             traces["u"] = se.trace
             conds["u"] = se.cond
             statuses.append(f"u:{se.status}")
-        finite = bool(np.all(np.isfinite(A_p)) and np.all(np.isfinite(B_p)) and np.all(np.isfinite(eig)))
+        finite = bool(np.all(np.isfinite(A_p)) and np.all(np.isfinite(B_p)) and np.all(np.isfinite(eig))
+                      and np.all(np.isfinite(N_p)))
         conv = self._converged and finite
+        usable = self.usable and finite
         n_div = sum(e.n_divergences for e in self.est)
         head = "converged" if conv else ("identifying" if self.n_updates else "no data")
+        if usable and not conv:
+            head = "usable (adapting)"
+        nr = self.nrmse()
+        names = list(self.outputs) + (["u"] if self.surge_est is not None else [])
         status = f"{head}; updates {self.n_updates}, invalid {self.n_invalid}, gaps {self.n_gaps}" \
                  f", resets {sum(e.n_resets for e in self.est)}, divergences {n_div}; " + " ".join(statuses)
         return IdentifiedModel(
@@ -505,7 +748,9 @@ class Identifier:
             eps=_ro(eps), surge_kind=cfg.surge, surge_a=_ro(sa), surge_C=_ro(sC),
             surge_eps=_ro(seps), n_ref_rpm=cfg.n_ref_rpm, A=_ro(A), B=_ro(B), eig=_ro(eig),
             bias_rudder_rad=db, bias_roll_rad=pb, K_nomoto_1ps=K, T_nomoto_s=T, traces=traces,
-            conds=conds, converged=conv, usable=conv, status=status, n_updates=self.n_updates)
+            conds=conds, converged=conv, usable=usable, status=status, n_updates=self.n_updates,
+            terms=self.terms, N_p=_ro(N_p), surge_terms=tuple(cfg.surge_terms),
+            nrmse={k: float(v) for k, v in zip(names, nr)})
 
     def params_row(self) -> dict[str, float]:
         return self.snapshot().params_row()

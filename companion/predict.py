@@ -62,6 +62,9 @@ class PredictConfig:
     follow_rpm_order: bool = True
     shaft_tc_s: float = 5.0            # first-order shaft lag toward the RPM order
     roll_kinematics: bool = True
+    first_step_noise: bool = True      # first step with the ELS noise terms (eq. 4.15-4.17)
+    prime_speed_update: bool = True    # prime-I model: v = v' U[k+1], not v' U[k] (speed loss in turns)
+    correct_roll_bias: bool = True     # publish true roll: predicted measured roll - identified bias
 
 
 class RudderRateEstimator:
@@ -271,13 +274,19 @@ class Predictor:
         phi_min = phi_max = phi
         pts = [(0.0, 0.0, 0.0, psi, phi)]
         lateral = _fast_lateral(model) or model.lateral_step
+        # prime-I models: convert the new prime state back at the new speed (see PredictConfig)
+        prime = c.prime_speed_update and bool(getattr(model, "prime_I", False))
+        noise = c.first_step_noise
         surge = model.surge_step
         sqrt, cos, sin = math.sqrt, math.cos, math.sin
         for k in range(n_steps):
-            first = k == 0
+            first = noise and k == 0
             U = sqrt(u * u + v * v)
-            v1, p1, r1 = lateral(v, p, r, phi, delta, U, first)
             u1 = surge(u, v, r, dsq, nabs, first)
+            if prime:
+                v1, p1, r1 = lateral(v, p, r, phi, delta, U, first, sqrt(u1 * u1 + v * v))
+            else:
+                v1, p1, r1 = lateral(v, p, r, phi, delta, U, first)
             phi1 = phi + 0.5 * h * (p + p1)
             cphi1 = cos(phi1) if rk else 1.0
             rdot1 = r1 * cphi1
@@ -307,15 +316,23 @@ class Predictor:
             if (k + 1) % every == 0 or k + 1 == n_steps:
                 pts.append(((k + 1) * h, N, E, psi, phi))
         name = str(getattr(model, "name", "model"))
+        # The model runs in the sensors' frame (its bias terms absorb a roll-sensor offset);
+        # publish the true roll: measured minus the identified roll bias (sec. V.E.2).
+        pb = getattr(model, "bias_roll_rad", 0.0) if c.correct_roll_bias else 0.0
+        if isinstance(pb, float) and math.isfinite(pb) and pb != 0.0:
+            pts = [(t, n, e, ps, ph - pb) for (t, n, e, ps, ph) in pts]
+            phi_min -= pb
+            phi_max -= pb
         return self._finish(state, name, True, ok, pts, phi_min, phi_max, cur)
 
 
 def _fast_lateral(model):
     """Scalar-float version of a prime-I delta-form sway-roll-yaw model's later steps
-    (companion.identify.IdentifiedModel: x' += tau (A' x' + B' delta + e0'), tau = h U / L,
-    x' = (v/U, pL/U, rL/U, phi)); its first step (ELS noise terms) stays the model's own.
-    The identifier's numpy step costs ~14 us, this ~1.5 us: the difference between ~9 ms and
-    ~2 ms per 120 s prediction. None if the model is not of that form."""
+    (companion.identify.IdentifiedModel: x' += tau (A' x' + B' delta + e0' + N' t(x')),
+    tau = h U / L, x' = (v/U, pL/U, rL/U, phi), t the nonlinear steering terms); its first step
+    (ELS noise terms) stays the model's own. The identifier's numpy step costs ~14 us, this
+    ~1.5 us (plus ~0.3 us per nonlinear term): the difference between ~9 ms and ~2 ms per 120 s
+    prediction. None if the model is not of that form."""
     try:
         if tuple(model.states) != ("v", "p", "r", "phi") or tuple(model.outputs) != ("v", "p", "r"):
             return None
@@ -323,24 +340,43 @@ def _fast_lateral(model):
         B = [float(x) for x in model.B_p]
         E = [float(x) for x in model.e0_p]
         h, L = float(model.h_s), float(model.length_m)
-    except (AttributeError, TypeError, ValueError):
+        terms = tuple(getattr(model, "terms", ()))
+        if terms:
+            from companion.identify import LATERAL_TERMS
+            fns = tuple(LATERAL_TERMS[t] for t in terms)
+            Np = [[float(x) for x in row] for row in model.N_p]
+            U0sq = float(model.u0_mps) ** 2
+    except (AttributeError, TypeError, ValueError, KeyError):
         return None
     if len(A) != 3 or any(len(row) != 4 for row in A) or len(B) != 3 or len(E) != 3:
+        return None
+    if terms and (len(Np) != 3 or any(len(row) != len(terms) for row in Np)):
         return None
     own = model.lateral_step
     (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23) = A
     b0, b1, b2 = B
     e0, e1, e2 = E
+    if terms:
+        cols = tuple(zip(fns, Np[0], Np[1], Np[2]))
 
-    def step(v, p, r, phi, d, U_mps, first):
+    def step(v, p, r, phi, d, U_mps, first, U1_mps=None):
         if first:
-            return own(v, p, r, phi, d, U_mps, first)
+            return own(v, p, r, phi, d, U_mps, first, U1_mps)
         U = U_mps if U_mps > 1e-3 else 1e-3
         tau = h * U / L
         x0, x1, x2 = v / U, p * L / U, r * L / U
         q0 = a00 * x0 + a01 * x1 + a02 * x2 + a03 * phi + b0 * d + e0
         q1 = a10 * x0 + a11 * x1 + a12 * x2 + a13 * phi + b1 * d + e1
         q2 = a20 * x0 + a21 * x1 + a22 * x2 + a23 * phi + b2 * d + e2
+        if terms:
+            kk = U0sq / (U * U)
+            for f, n0, n1, n2 in cols:
+                t = f(x0, x1, x2, phi, kk)
+                q0 += n0 * t
+                q1 += n1 * t
+                q2 += n2 * t
+        if U1_mps is not None and U1_mps > 1e-3:
+            U = U1_mps
         k = U / L
         return (x0 + tau * q0) * U, (x1 + tau * q1) * k, (x2 + tau * q2) * k
 

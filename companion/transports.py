@@ -364,6 +364,7 @@ class MavlinkLink(Link):
         self.source_system = source_system
         self.source_component = source_component
         self.conn = None
+        self.send_dropped = 0
         self._lock = threading.Lock()
 
     def _connect(self):
@@ -382,10 +383,21 @@ class MavlinkLink(Link):
         return mavutil.mavlink_connection(dev, **kw)
 
     def send(self, packet: bytes) -> None:
+        """Best effort and never blocking: while the link is down the packet is dropped and
+        counted. (pymavlink's own tcp write would reconnect, with sleeps, in the caller's
+        thread; reconnecting is the reader thread's job.)"""
+        conn = self.conn
+        if conn is None or not self.connected:
+            self.send_dropped += 1
+            return
         with self._lock:
             try:
-                if self.conn is not None:
-                    self.conn.write(packet)
+                if self.u.scheme == "tcp":
+                    conn.port.send(packet)
+                else:
+                    conn.write(packet)
+            except BlockingIOError:
+                self.send_dropped += 1  # peer not reading: drop rather than stall
             except Exception as e:  # noqa: BLE001
                 self._fail("send", e)
 
