@@ -1,0 +1,167 @@
+"""User mistakes on the command line end in exit code 2 and one line on stderr, never a
+traceback: bad URLs, missing or unwritable files, bad config TOML, unknown options, for both
+``companion`` and ``sim-bridge`` (run as the installed console scripts, in subprocesses)."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+
+import pytest
+
+from e2e_util import child_env, need
+
+pytestmark = pytest.mark.timeout(120)
+
+# {tmp} is replaced by the test's temporary directory, {busy} by a TCP port in use.
+COMPANION_CASES = {
+    "unknown option": ["--bogus"],
+    "unknown run option": ["run", "--bogus"],
+    "unknown command": ["bogus"],
+    "bad number": ["run", "--duration", "abc"],
+    "bad clock choice": ["replay", "--clock", "bogus", "{tmp}/x.tlog"],
+    "unknown URL kind": ["run", "--nmea", "foo:bar", "--duration", "1"],
+    "URL port not a number": ["run", "--nmea", "udpin:127.0.0.1:notaport", "--duration", "1"],
+    "URL port out of range": ["run", "--mavlink", "udpin:127.0.0.1:99999", "--no-nmea", "--duration", "1"],
+    "tcp URL without host": ["run", "--mavlink", "tcp::5762", "--no-nmea", "--duration", "1"],
+    "bad --out URL": ["run", "--out", "foo:1", "--nmea", "udpin:127.0.0.1:0", "--mavlink", "", "--duration", "1"],
+    "bad --nmea-out URL": ["run", "--nmea-out", "foo:1", "--nmea", "udpin:127.0.0.1:0", "--mavlink", "",
+                           "--duration", "1"],
+    "no input at all": ["run", "--no-nmea", "--mavlink", "", "--duration", "1"],
+    "NMEA output port in use": ["run", "--nmea-out", "tcpin:127.0.0.1:{busy}", "--nmea", "udpin:127.0.0.1:0",
+                                "--mavlink", "", "--duration", "1"],
+    "tlog under a file": ["run", "--tlog", "{tmp}/afile/x.tlog", "--nmea", "udpin:127.0.0.1:0", "--mavlink", "",
+                          "--duration", "1"],
+    "predictions under a file": ["run", "--predictions", "{tmp}/afile/p.jsonl", "--nmea", "udpin:127.0.0.1:0",
+                                 "--mavlink", "", "--duration", "1"],
+    "missing config": ["run", "--config", "{tmp}/missing.toml", "--duration", "1"],
+    "config is a directory": ["run", "--config", "{tmp}", "--duration", "1"],
+    "config not TOML": ["run", "--config", "{tmp}/bad.toml", "--duration", "1"],
+    "config unknown key": ["run", "--config", "{tmp}/unknown.toml", "--duration", "1"],
+    "config wrong type": ["run", "--config", "{tmp}/type.toml", "--duration", "1"],
+    "config bad value": ["run", "--config", "{tmp}/value.toml", "--duration", "1"],
+    "config --check missing": ["config", "--check", "{tmp}/missing.toml"],
+    "config --check not TOML": ["config", "--check", "{tmp}/bad.toml"],
+    "config without action": ["config"],
+    "replay missing log": ["replay", "{tmp}/missing.tlog"],
+    "replay missing model file": ["replay", "--model-file", "{tmp}/missing.json", "{tmp}/x.tlog"],
+    "replay model file not JSON": ["replay", "--model-file", "{tmp}/bad.json", "{tmp}/x.tlog"],
+    "plot missing file": ["plot", "params", "{tmp}/missing.csv", "--out", "{tmp}/plots"],
+    "report missing files": ["report", "{tmp}/missing.jsonl", "--held", "{tmp}/h.csv", "--truth", "{tmp}/t.csv"],
+}
+
+COMPANION_KNOWN_BUGS = {
+    # cli.py main() catches FileNotFoundError/IsADirectoryError/PermissionError only:
+    # FileExistsError from Sinks' mkdir (a path component is a file) escapes as a traceback.
+    "replay predictions under a file": (["replay", "--predictions", "{tmp}/afile/p.jsonl", "{tmp}/x.tlog"],
+                                        "cli.py main(): catch OSError (FileExistsError, NotADirectoryError)"),
+    # cli.py main(): no command prints the help on stdout and exits 2 with nothing on stderr.
+    "no command": ([], "cli.py main(): print a one-line 'choose a command' error on stderr"),
+    # replay of a file with no records at all says '0 records' and exits 0.
+    "replay of a file with no records": (["replay", "{tmp}/garbage.tlog"],
+                                         "replay_run/cli: no records in any log is a user mistake (exit 2)"),
+}
+
+BRIDGE_CASES = {
+    "no command": [],
+    "unknown option": ["--bogus"],
+    "unknown command": ["bogus"],
+    "unknown run option": ["run", "--bogus"],
+    "no scenario": ["run"],
+    "unknown scenario": ["run", "--scenario", "nope"],
+    "bad number": ["run", "--scenario", "zigzag20", "--duration", "-1"],
+    "bad current": ["run", "--scenario", "zigzag20", "--current", "abc"],
+    "bad speedup": ["run", "--scenario", "zigzag20", "--duration", "1", "--nmea-out", "udpout:127.0.0.1:9",
+                    "--speedup", "0"],
+    "exclusive pacing": ["run", "--scenario", "zigzag20", "--realtime", "--fast"],
+    "unknown URL kind": ["run", "--scenario", "zigzag20", "--duration", "1", "--nmea-out", "foo:1"],
+    "URL port not a number": ["run", "--scenario", "zigzag20", "--duration", "1", "--nmea-out",
+                              "udpout:127.0.0.1:xx"],
+    "URL port out of range": ["run", "--scenario", "zigzag20", "--duration", "1", "--mavlink-out",
+                              "tcpin:127.0.0.1:99999"],
+    "missing serial device": ["run", "--scenario", "zigzag20", "--duration", "1", "--nmea-out",
+                              "serial:{tmp}/no-such-tty:4800"],
+    "TCP port in use": ["run", "--scenario", "zigzag20", "--duration", "1", "--mavlink-out",
+                        "tcpin:127.0.0.1:{busy}"],
+    "missing schedule": ["run", "--schedule", "{tmp}/missing.csv"],
+    "bad schedule": ["run", "--schedule", "{tmp}/bad_schedule.csv", "--duration", "1"],
+    "NMEA log in a missing dir": ["run", "--scenario", "zigzag20", "--duration", "1", "--nmea-log",
+                                  "{tmp}/missing/x.log"],
+    "truth under a file": ["run", "--scenario", "zigzag20", "--duration", "1", "--truth-csv",
+                           "{tmp}/afile/t.csv"],
+    "bad sensor option": ["run", "--scenario", "zigzag20", "--duration", "1", "--sensor-rate", "gps=x",
+                          "--nmea-log", "{tmp}/x.log"],
+    "bad fault option": ["run", "--scenario", "zigzag20", "--duration", "1", "--fault-drop", "x",
+                         "--nmea-log", "{tmp}/x.log"],
+    "held options without file": ["run", "--scenario", "zigzag20", "--held-truth-every", "5"],
+}
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cli")
+    (tmp / "afile").write_text("a file, not a directory\n")
+    (tmp / "bad.toml").write_text("[ship\n")
+    (tmp / "unknown.toml").write_text("[ship]\nlenght_m = 175.0\n")
+    (tmp / "type.toml").write_text('[ship]\nlength_m = "long"\n')
+    (tmp / "value.toml").write_text("[ship]\nlength_m = -1.0\n")
+    (tmp / "bad.json").write_text("{\n")
+    (tmp / "garbage.tlog").write_bytes(b"not a tlog at all\n" * 10)
+    (tmp / "x.tlog").write_bytes(b"")
+    (tmp / "bad_schedule.csv").write_text("t_s,rudder_deg\n0,abc\n")
+    env = child_env(tmp)
+    # A saved model is present, so a run that logs its warm start before checking its
+    # arguments would show up as a second stderr line.
+    model = tmp / "state" / "companion" / "model-containership.json"
+    model.parent.mkdir(parents=True)
+    model.write_text('{"version": 1}')
+    busy = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    busy.bind(("127.0.0.1", 0))
+    busy.listen(1)
+    yield dict(tmp=tmp, env=env, busy=busy.getsockname()[1])
+    busy.close()
+
+
+def _run(setup, exe: str, args: list[str]):
+    argv = [a.format(tmp=setup["tmp"], busy=setup["busy"]) for a in args]
+    r = subprocess.run([exe, *argv], capture_output=True, timeout=30, env=setup["env"], cwd=setup["tmp"])
+    return r.returncode, r.stderr.decode(errors="replace"), r.stdout.decode(errors="replace")
+
+
+def _assert_one_line_error(rc: int, err: str, out: str, what: str) -> None:
+    assert "Traceback" not in err + out, f"{what}: traceback\n{err[-1500:]}"
+    lines = err.strip().splitlines()
+    assert rc == 2, f"{what}: exit {rc}, stderr {err[-500:]!r}"
+    assert len(lines) == 1 and len(lines[0]) > 10, f"{what}: stderr is not one line: {err[-800:]!r}"
+
+
+@pytest.mark.parametrize("case", sorted(COMPANION_CASES))
+def test_companion_user_mistakes(setup, case):
+    rc, err, out = _run(setup, need("companion"), COMPANION_CASES[case])
+    _assert_one_line_error(rc, err, out, case)
+
+
+@pytest.mark.parametrize("case", sorted(COMPANION_KNOWN_BUGS))
+def test_companion_user_mistakes_known_bugs(setup, case):
+    args, fix = COMPANION_KNOWN_BUGS[case]
+    rc, err, out = _run(setup, need("companion"), args)
+    try:
+        _assert_one_line_error(rc, err, out, case)
+    except AssertionError:
+        pytest.xfail(f"known bug, fix: {fix}")
+
+
+@pytest.mark.parametrize("case", sorted(BRIDGE_CASES))
+def test_sim_bridge_user_mistakes(setup, case):
+    rc, err, out = _run(setup, need("sim-bridge"), BRIDGE_CASES[case])
+    _assert_one_line_error(rc, err, out, case)
+
+
+def test_error_messages_name_the_fix(setup):
+    """A few messages checked for content: they say what to type instead."""
+    c, b = need("companion"), need("sim-bridge")
+    assert "udpin:HOST:PORT" in _run(setup, c, COMPANION_CASES["unknown URL kind"])[1]
+    assert "companion config --example" in _run(setup, c, COMPANION_CASES["missing config"])[1]
+    assert "lenght_m" in _run(setup, c, COMPANION_CASES["config unknown key"])[1]
+    assert "zigzag20" in _run(setup, b, BRIDGE_CASES["unknown scenario"])[1]
+    assert "udpout:HOST:PORT" in _run(setup, b, BRIDGE_CASES["unknown URL kind"])[1]
