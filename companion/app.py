@@ -194,14 +194,6 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
             sinks.close()
         print(f"companion run: cannot open {e.filename or 'an output file'}: {e.strerror or e}", file=sys.stderr)
         return 2
-    model_path = Path(out.model_file) if out.model_file else default_model_file(cfg.ship.name)
-    ident_state = None if fresh else load_model(model_path)
-    try:
-        pipe = Pipeline(cfg, ident_state)
-    except (KeyError, ValueError, TypeError) as e:
-        log.warning("saved model %s does not fit this configuration (%s): starting fresh", model_path, e)
-        pipe = Pipeline(cfg, None)
-
     links = []
     outs = []
     nmea_outs = []
@@ -216,7 +208,10 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
         if out.nmea_out:
             from sim_bridge.links import open_link as open_out_link
             for u in out.nmea_out:
-                nmea_outs.append(open_out_link(u, default_port=10110, default_baud=4800))
+                try:
+                    nmea_outs.append(open_out_link(u, default_port=10110, default_baud=4800))
+                except OSError as e:
+                    raise OSError(f"cannot open the NMEA output {u}: {e.strerror or e}") from None
     except (LinkUrlError, ValueError, OSError) as e:
         print(f"companion run: {e}", file=sys.stderr)
         for ln in [ln for _, _, ln in links] + outs:
@@ -226,6 +221,15 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
         sinks.close()
         recorder.close()
         return 2
+
+    # The saved model: loaded only once every argument has proved usable.
+    model_path = Path(out.model_file) if out.model_file else default_model_file(cfg.ship.name)
+    ident_state = None if fresh else load_model(model_path)
+    try:
+        pipe = Pipeline(cfg, ident_state)
+    except Exception as e:  # noqa: BLE001 - a stale or foreign model file never stops a run
+        log.warning("saved model %s does not fit this configuration (%s): starting fresh", model_path, e)
+        pipe = Pipeline(cfg, None)
 
     def _term(_signo, _frame):
         stop.set()

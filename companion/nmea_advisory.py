@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import pynmea2
 
+from companion.nmea_log import format_lat, format_lon
 from companion.predictions_io import Prediction
 from companion.state import ShipState
 from companion.units import mps_to_kn
@@ -29,21 +30,11 @@ class NmeaAdvisoryConfig:
 
 
 def _lat(lat_deg: float) -> tuple[str, str]:
-    a = abs(lat_deg)
-    d = int(a)
-    m = (a - d) * 60.0
-    if round(m, 4) >= 60.0:
-        d, m = d + 1, 0.0
-    return f"{d:02d}{m:07.4f}", "N" if lat_deg >= 0 else "S"
+    return format_lat(lat_deg, 4)
 
 
 def _lon(lon_deg: float) -> tuple[str, str]:
-    a = abs(lon_deg)
-    d = int(a)
-    m = (a - d) * 60.0
-    if round(m, 4) >= 60.0:
-        d, m = d + 1, 0.0
-    return f"{d:03d}{m:07.4f}", "E" if lon_deg >= 0 else "W"
+    return format_lon(lon_deg, 4)
 
 
 def _num(x: float, fmt: str) -> str:

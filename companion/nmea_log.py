@@ -64,3 +64,22 @@ def parse_logged_line(line: str) -> LoggedLine:
         if sep2:
             return LoggedLine(int(head) / 1000.0, sentence)
     return LoggedLine(None, s)
+
+
+def _ddmm(value_deg: float, deg_digits: int, decimals: int, pos: str, neg: str) -> tuple[str, str]:
+    a = abs(value_deg)
+    d = int(a)
+    m = (a - d) * 60.0
+    if round(m, decimals) >= 60.0:  # 59.99999.. would print as 60.0000
+        d, m = d + 1, 0.0
+    return f"{d:0{deg_digits}d}{m:0{decimals + 3}.{decimals}f}", pos if value_deg >= 0 else neg
+
+
+def format_lat(lat_deg: float, decimals: int = 4) -> tuple[str, str]:
+    """NMEA ``ddmm.mmmm`` latitude field and N/S."""
+    return _ddmm(lat_deg, 2, decimals, "N", "S")
+
+
+def format_lon(lon_deg: float, decimals: int = 4) -> tuple[str, str]:
+    """NMEA ``dddmm.mmmm`` longitude field and E/W."""
+    return _ddmm(lon_deg, 3, decimals, "E", "W")

@@ -118,6 +118,44 @@ def _actuators(delta: float, delta_c: float, n_rpm: float, n_c_rpm: float,
     return dd, (nc - ns) / tm * 60.0
 
 
+def _hull(u, v, r, p, phi, U2, T, FNs, FNc, uu, vv, rr, pp, psi, cur_n, cur_e,
+          tau_K, tau_N) -> list[float]:
+    """Hull forces, mass matrix and kinematics (sec. 1.5): the first 8 derivatives
+    [u v r x y psi p phi], from the prime states, thrust T' and the rudder normal-force terms
+    sum F_N sin(delta) and sum F_N cos(delta). Shared by single and twin screw."""
+    v2 = v * v
+    r2 = r * r
+    ph2 = phi * phi
+    vr = v * r
+    X = (Xuu * u * u + (1.0 - T_DED) * T + Xvr * vr + Xvv * v2 + Xrr * r2 + Xphiphi * ph2
+         + cRX * FNs + _MXY * vr)
+    v3, r3, v2r, vr2 = v2 * v, r2 * r, v2 * r, v * r2
+    v2p, vp2, r2p, rp2 = v2 * phi, v * ph2, r2 * phi, r * ph2
+    ur = u * r
+    Y = (Yv * v + Yr * r + Yp * p + Yphi * phi + Yvvv * v3 + Yrrr * r3 + Yvvr * v2r + Yvrr * vr2
+         + Yvvphi * v2p + Yvphiphi * vp2 + Yrrphi * r2p + Yrphiphi * rp2 + _YRF * FNc - _MXX * ur)
+    K = (Kv * v + Kr * r + Kp * p + Kphi * phi + Kvvv * v3 + Krrr * r3 + Kvvr * v2r + Kvrr * vr2
+         + Kvvphi * v2p + Kvphiphi * vp2 + Krrphi * r2p + Krphiphi * rp2 - _ZRF * FNc + _MXLX * ur
+         - _WGM / U2 * phi + tau_K)
+    N = (Nv * v + Nr * r + Np * p + Nphi * phi + Nvvv * v3 + Nrrr * r3 + Nvvr * v2r + Nvrr * vr2
+         + Nvvphi * v2p + Nvphiphi * vp2 + Nrrphi * r2p + Nrphiphi * rp2 + _NRF * FNc + tau_N)
+
+    s1 = U2 / L
+    s2 = s1 / L
+    cps, sps, cph = math.cos(psi), math.sin(psi), math.cos(phi)
+    vc = vv * cph
+    return [
+        X * s1 / m11,
+        -((-m33 * m44 * Y + m32 * m44 * K + m42 * m33 * N) / DET_M) * s1,
+        ((-m42 * m33 * Y + m32 * m42 * K + N * m22 * m33 - N * m32 * m32) / DET_M) * s2,
+        cps * uu - sps * vc + cur_n,
+        sps * uu + cps * vc + cur_e,
+        cph * rr,
+        ((-m32 * m44 * Y + K * m22 * m44 - K * m42 * m42 + m32 * m42 * N) / DET_M) * s2,
+        pp,
+    ]
+
+
 def xdot(x, delta_c: float, n_c_rpm: float, dmax: float, ddmax: float,
          cur_n: float = 0.0, cur_e: float = 0.0, tau_K: float = 0.0,
          tau_N: float = 0.0) -> list[float]:
@@ -150,39 +188,8 @@ def xdot(x, delta_c: float, n_c_rpm: float, dmax: float, ddmax: float,
     T = _CT * KT * ns * abs(ns) / U2
     FNc = FN * math.cos(delta)
 
-    v2 = v * v
-    r2 = r * r
-    ph2 = phi * phi
-    vr = v * r
-    X = (Xuu * u * u + (1.0 - T_DED) * T + Xvr * vr + Xvv * v2 + Xrr * r2 + Xphiphi * ph2
-         + cRX * FN * math.sin(delta) + _MXY * vr)
-    v3, r3, v2r, vr2 = v2 * v, r2 * r, v2 * r, v * r2
-    v2p, vp2, r2p, rp2 = v2 * phi, v * ph2, r2 * phi, r * ph2
-    ur = u * r
-    Y = (Yv * v + Yr * r + Yp * p + Yphi * phi + Yvvv * v3 + Yrrr * r3 + Yvvr * v2r + Yvrr * vr2
-         + Yvvphi * v2p + Yvphiphi * vp2 + Yrrphi * r2p + Yrphiphi * rp2 + _YRF * FNc - _MXX * ur)
-    K = (Kv * v + Kr * r + Kp * p + Kphi * phi + Kvvv * v3 + Krrr * r3 + Kvvr * v2r + Kvrr * vr2
-         + Kvvphi * v2p + Kvphiphi * vp2 + Krrphi * r2p + Krphiphi * rp2 - _ZRF * FNc + _MXLX * ur
-         - _WGM / U2 * phi + tau_K)
-    N = (Nv * v + Nr * r + Np * p + Nphi * phi + Nvvv * v3 + Nrrr * r3 + Nvvr * v2r + Nvrr * vr2
-         + Nvvphi * v2p + Nvphiphi * vp2 + Nrrphi * r2p + Nrphiphi * rp2 + _NRF * FNc + tau_N)
-
-    s1 = U2 / L
-    s2 = s1 / L
-    cps, sps, cph = math.cos(psi), math.sin(psi), math.cos(phi)
-    vc = vv * cph
-    return [
-        X * s1 / m11,
-        -((-m33 * m44 * Y + m32 * m44 * K + m42 * m33 * N) / DET_M) * s1,
-        ((-m42 * m33 * Y + m32 * m42 * K + N * m22 * m33 - N * m32 * m32) / DET_M) * s2,
-        cps * uu - sps * vc + cur_n,
-        sps * uu + cps * vc + cur_e,
-        cph * rr,
-        ((-m32 * m44 * Y + K * m22 * m44 - K * m42 * m42 + m32 * m42 * N) / DET_M) * s2,
-        pp,
-        dd,
-        ndot,
-    ]
+    return _hull(u, v, r, p, phi, U2, T, FN * math.sin(delta), FNc, uu, vv, rr, pp, psi,
+                 cur_n, cur_e, tau_K, tau_N) + [dd, ndot]
 
 
 def xdot_twin(x, delta_c: float, n_c_rpm: float, dmax: float, ddmax: float,
@@ -223,41 +230,8 @@ def xdot_twin(x, delta_c: float, n_c_rpm: float, dmax: float, ddmax: float,
         FNs += FN * math.sin(delta)
         FNc += FN * math.cos(delta)
 
-    v2 = v * v
-    r2 = r * r
-    ph2 = phi * phi
-    vr = v * r
-    X = (Xuu * u * u + (1.0 - T_DED) * T + Xvr * vr + Xvv * v2 + Xrr * r2 + Xphiphi * ph2
-         + cRX * FNs + _MXY * vr)
-    v3, r3, v2r, vr2 = v2 * v, r2 * r, v2 * r, v * r2
-    v2p, vp2, r2p, rp2 = v2 * phi, v * ph2, r2 * phi, r * ph2
-    ur = u * r
-    Y = (Yv * v + Yr * r + Yp * p + Yphi * phi + Yvvv * v3 + Yrrr * r3 + Yvvr * v2r + Yvrr * vr2
-         + Yvvphi * v2p + Yvphiphi * vp2 + Yrrphi * r2p + Yrphiphi * rp2 + _YRF * FNc - _MXX * ur)
-    K = (Kv * v + Kr * r + Kp * p + Kphi * phi + Kvvv * v3 + Krrr * r3 + Kvvr * v2r + Kvrr * vr2
-         + Kvvphi * v2p + Kvphiphi * vp2 + Krrphi * r2p + Krphiphi * rp2 - _ZRF * FNc + _MXLX * ur
-         - _WGM / U2 * phi + tau_K)
-    N = (Nv * v + Nr * r + Np * p + Nphi * phi + Nvvv * v3 + Nrrr * r3 + Nvvr * v2r + Nvrr * vr2
-         + Nvvphi * v2p + Nvphiphi * vp2 + Nrrphi * r2p + Nrphiphi * rp2 + _NRF * FNc + tau_N)
-
-    s1 = U2 / L
-    s2 = s1 / L
-    cps, sps, cph = math.cos(psi), math.sin(psi), math.cos(phi)
-    vc = vv * cph
-    return [
-        X * s1 / m11,
-        -((-m33 * m44 * Y + m32 * m44 * K + m42 * m33 * N) / DET_M) * s1,
-        ((-m42 * m33 * Y + m32 * m42 * K + N * m22 * m33 - N * m32 * m32) / DET_M) * s2,
-        cps * uu - sps * vc + cur_n,
-        sps * uu + cps * vc + cur_e,
-        cph * rr,
-        ((-m32 * m44 * Y + K * m22 * m44 - K * m42 * m42 + m32 * m42 * N) / DET_M) * s2,
-        pp,
-        dd1,
-        ndot1,
-        dd2,
-        ndot2,
-    ]
+    return _hull(u, v, r, p, phi, U2, T, FNs, FNc, uu, vv, rr, pp, psi, cur_n, cur_e,
+                 tau_K, tau_N) + [dd1, ndot1, dd2, ndot2]
 
 
 def steady_n_rpm(u_mps: float) -> float:

@@ -18,7 +18,7 @@ import math
 import time
 from dataclasses import dataclass
 
-from companion.nmea_log import nmea_checksum
+from companion.nmea_log import format_lat, format_lon, nmea_checksum
 from sim_bridge.sensors import SensorReading
 
 MAX_LEN = 80  # without CR LF
@@ -40,21 +40,11 @@ def _f(x: float, nd: int) -> str:
 
 
 def _lat(lat_deg: float) -> tuple[str, str]:
-    a = abs(lat_deg)
-    d = int(a)
-    m = (a - d) * 60.0
-    if round(m, 5) >= 60.0:
-        d, m = d + 1, 0.0
-    return f"{d:02d}{m:08.5f}", "N" if lat_deg >= 0 else "S"
+    return format_lat(lat_deg, 5)
 
 
 def _lon(lon_deg: float) -> tuple[str, str]:
-    a = abs(lon_deg)
-    d = int(a)
-    m = (a - d) * 60.0
-    if round(m, 5) >= 60.0:
-        d, m = d + 1, 0.0
-    return f"{d:03d}{m:08.5f}", "E" if lon_deg >= 0 else "W"
+    return format_lon(lon_deg, 5)
 
 
 def _utc(unix_s: float) -> tuple[str, str]:

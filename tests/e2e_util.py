@@ -65,11 +65,10 @@ def wait_for(pred, timeout_s: float, interval_s: float = 0.05, what: str = "cond
 
 def child_env(tmp: Path, **extra) -> dict:
     """Environment for children: model files under ``tmp`` (XDG_STATE_HOME), one BLAS
-    thread, unbuffered output, MAVLink 2."""
+    thread, unbuffered output, MAVLink 2; ``extra`` on top (e.g. HOME for MAVProxy)."""
     env = dict(os.environ)
     env.update(XDG_STATE_HOME=str(tmp / "state"), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
-               PYTHONUNBUFFERED="1", MAVLINK20="1", HOME=str(tmp / "home"))
-    (tmp / "home").mkdir(exist_ok=True)
+               PYTHONUNBUFFERED="1", MAVLINK20="1")
     env.update({k: str(v) for k, v in extra.items()})
     return env
 

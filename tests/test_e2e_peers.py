@@ -51,7 +51,8 @@ def _wait_tcp_listening(port: int, timeout_s: float = 20.0) -> None:
 # --------------------------------------------------------------------------------------------
 def test_companion_behind_mavproxy_reaches_a_ground_station_on_another_output(tmp_path):
     mavproxy = need("mavproxy.py")
-    env = child_env(tmp_path)
+    (tmp_path / "home").mkdir()
+    env = child_env(tmp_path, HOME=tmp_path / "home")  # MAVProxy keeps state in ~/.mavproxy
     procs = Procs(tmp_path, env)
     listener = None
     try:
