@@ -73,6 +73,10 @@ def cmd_replay(args) -> int:
     except ReplayError as e:
         print(f"{PROG} replay: {e}", file=sys.stderr)
         return 2
+    if r["records"] == 0:
+        print(f"{PROG} replay: no records in {', '.join(args.logs)}: give a .tlog or an NMEA log "
+              "(TAG-block, Signal K or bare NMEA)", file=sys.stderr)
+        return 2
     if not args.quiet:
         st = r["status"]
         print(f"replayed {r['records']} records ({r['log_s']:.0f} s of log) in {r['wall_s']:.1f} s: "
@@ -184,21 +188,28 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(asctime)s %(name)s %(levelname)s: %(message)s", stream=sys.stderr)
+    # Our own loggers at INFO; libraries (matplotlib's font cache...) only when they warn.
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s: %(message)s",
+                        stream=sys.stderr)
+    logging.getLogger("companion").setLevel(logging.DEBUG if args.verbose else logging.INFO)
     if not getattr(args, "func", None):
-        parser.print_help()
+        print(f"{PROG}: choose a command: run, replay, demo, plot, report or config "
+              f"(see '{PROG} --help')", file=sys.stderr)
         return 2
     try:
         return int(args.func(args) or 0)
     except ConfigError as e:
         print(f"{PROG}: config error: {e}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as e:
-        print(f"{PROG}: cannot open {e.filename}: {e.strerror}", file=sys.stderr)
-        return 2
     except json.JSONDecodeError as e:
         print(f"{PROG}: not a valid JSON file ({e})", file=sys.stderr)
+        return 2
+    except OSError as e:  # missing file, a folder where a file should be, no permission...
+        where = f" {e.filename}" if e.filename else ""
+        print(f"{PROG}: cannot open{where}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except ValueError as e:  # bad file contents (a CSV of the wrong kind, an empty log...)
+        print(f"{PROG}: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

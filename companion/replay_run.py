@@ -48,7 +48,7 @@ def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None) -
     finally:
         sinks.close()
     wall = time.perf_counter() - t_wall0
-    if progress:
+    if progress and n:
         print(f"\rreplay: {n} records, {pipe.n_states} states, {pipe.n_predictions} predictions "
               f"in {wall:.1f} s", file=sys.stderr)
     return {"records": n, "states": pipe.n_states, "predictions": pipe.n_predictions,

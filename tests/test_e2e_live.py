@@ -96,6 +96,9 @@ def test_live_companion_messages_arrive_at_1hz_and_decode_to_the_predictions_fil
         assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 191)  # the vehicle's sysid 1
     vehicle = [m for _, m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
     assert not vehicle, "the companion must not forward the autopilot's own heartbeats"
+    # the rate requests (COMMAND_LONG SET_MESSAGE_INTERVAL) go to the autopilot only (the tlog
+    # holds them: see the replay test), never to a ground station on --out
+    assert not [m for _, m in msgs if m.get_type() == "COMMAND_LONG"]
 
     def wall_rate(items):
         ts = [t for t, _ in items]
@@ -277,33 +280,49 @@ def test_kill_9_then_restart_warm_starts_and_the_files_stay_readable(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------
-# The autopilot link drops; NMEA keeps coming: processing must not stall
+# The autopilot link drops and comes back; NMEA keeps coming: processing must not stall
 # --------------------------------------------------------------------------------------------
-def test_a_dropped_autopilot_link_does_not_stall_the_nmea_processing(tmp_path):
+def test_a_dropped_autopilot_link_neither_stalls_the_nmea_nor_stays_down(tmp_path):
     """pymavlink's TCP client reconnects inside ``write`` (1 s sleeps); before app.py sent
     from its own threads, the loop stalled on every heartbeat once the autopilot had gone:
-    4 predictions in 15 s instead of 14."""
+    4 predictions in 15 s instead of 14. The autopilot restarting on the same port is
+    picked up again by itself (issue 7: links that drop come back)."""
     env = child_env(tmp_path)
     procs = Procs(tmp_path, env)
     try:
         nmea_port, mav_port = free_port("udp"), free_port("tcp")
         procs.start("bridge_nmea", [need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "600",
                                     "--realtime", "--nmea-out", f"udpout:127.0.0.1:{nmea_port}"])
-        mav = procs.start("bridge_mav", [need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "3",
-                                   "--realtime", "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}"])
+        mav_cmd = [need("sim-bridge"), "run", "--scenario", "zigzag20", "--realtime",
+                   "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}", "--duration"]
+        mav1 = procs.start("bridge_mav1", mav_cmd + ["3"])
         _wait_tcp_listening(mav_port)
-        pred = tmp_path / "p.jsonl"
+        pred, tlog = tmp_path / "p.jsonl", tmp_path / "c.tlog"
         t0 = time.monotonic()
         c = procs.start("companion", [need("companion"), "run", "--nmea", f"udpin:127.0.0.1:{nmea_port}",
                                       "--mavlink", f"tcp:127.0.0.1:{mav_port}", "--predictions", pred,
-                                      "--duration", "12", "--fresh", "--quiet"])
+                                      "--tlog", tlog, "--duration", "14", "--fresh", "--quiet"])
+        mav1.wait(20)  # the autopilot goes away after 3 s ...
+        time.sleep(2.0)
+        t_back = time.time()
+        procs.start("bridge_mav2", mav_cmd + ["600"])  # ... and is back on the same port 2 s later
         assert c.wait(40) == 0, c.stderr()[-2000:]
         wall = time.monotonic() - t0
         ts = [p["t"] for p in read_jsonl(pred)]
         gaps = [b - a for a, b in zip(ts, ts[1:])]
-        print(f"{len(ts)} predictions in a 12 s run ({wall:.1f} s wall), largest gap {max(gaps):.2f} s")
-        assert not mav.alive(), "the autopilot link was meant to drop after 3 s"
-        assert len(ts) >= 9 and max(gaps) < 2.5
-        assert wall < 12 + 10
+        mavutil = mavlink_msg_module()
+        log = mavutil.mavlink_connection(str(tlog))
+        after = 0
+        while True:
+            m = log.recv_match()
+            if m is None:
+                break
+            if m.get_srcComponent() == 1 and m._timestamp > t_back:
+                after += 1
+        print(f"{len(ts)} predictions in a 14 s run ({wall:.1f} s wall), largest gap {max(gaps):.2f} s; "
+              f"{after} autopilot messages after it came back")
+        assert len(ts) >= 11 and max(gaps) < 2.5
+        assert wall < 14 + 10
+        assert after > 10, "the companion did not reconnect to the restarted autopilot"
     finally:
         procs.stop_all()

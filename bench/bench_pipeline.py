@@ -1,0 +1,179 @@
+"""Whole-pipeline bench (issue 7 "Must show"): simulated hours through everything the live
+companion runs, at full speed, in one process and without sockets.
+
+    sim_bridge.bridge.Bridge (containership + sensors -> NMEA lines, ArduPilot Rover MAVLink 2
+    packets, rates raised to 10 Hz by the SET_MESSAGE_INTERVAL requests the companion sends)
+      -> bytes decoded as a link would (NMEA line bytes; pymavlink parse of each packet)
+      -> companion.pipeline.Pipeline (parse, pre-filter, ELS identification, current, prediction)
+      -> companion.session.Sinks (predictions file, PREDPATH / NAMED_VALUE_FLOAT encoding)
+      [-> companion.recording.Recorder tlog with --tlog]
+
+Prints: wall time (total, and the companion's share without the simulator), input records/s,
+latency from the input that completes a state to the prediction output (mean, p99, max: the
+wall time of the feed + sink calls that produced the prediction), the same for every state,
+and resident memory (VmRSS) at the start, every simulated hour and at the end (should be flat).
+Asserts nothing. Run: .venv/bin/python bench/bench_pipeline.py [--hours 6] [--tlog]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import logging
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from companion.config import Config  # noqa: E402
+from companion.mav import make_mav, mavlink  # noqa: E402
+from companion.pipeline import Pipeline  # noqa: E402
+from companion.recording import Recorder  # noqa: E402
+from companion.session import Sinks  # noqa: E402
+from sim_bridge.bridge import Bridge  # noqa: E402
+from sim_bridge.faults import Faults  # noqa: E402
+from sim_bridge.manoeuvres import get_scenario  # noqa: E402
+from sim_bridge.nmea_out import NmeaRenderer  # noqa: E402
+from sim_bridge.rover_mavlink import RoverConfig, RoverEmulator  # noqa: E402
+from sim_bridge.sensors import SensorSuite  # noqa: E402
+from sim_bridge.simulator import SimConfig, Simulator  # noqa: E402
+
+EPOCH = 1700000000.0
+# what companion.app requests from an ArduPilot (REQUESTED_MESSAGES), at links.request_rate_hz
+REQUESTED = ("ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD", "SERVO_OUTPUT_RAW", "RPM",
+             "SYSTEM_TIME")
+
+
+def rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def pct(xs: list[float], q: float) -> float:
+    if not xs:
+        return math.nan
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(math.ceil(q * len(s))) - 1)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hours", type=float, default=6.0, help="simulated hours (default 6)")
+    ap.add_argument("--scenario", default="zigzag20", help="sim-bridge scenario (default zigzag20, repeats)")
+    ap.add_argument("--tlog", action="store_true", help="also write the companion's tlog (in + out)")
+    ap.add_argument("--rate-hz", type=float, default=10.0, help="MAVLink rates requested (default 10)")
+    a = ap.parse_args(argv)
+    if not a.hours > 0:
+        ap.error("--hours must be > 0")
+    logging.disable(logging.WARNING)  # 'late' reports etc.: the figures are the point here
+
+    cfg = Config()
+    tmp = tempfile.TemporaryDirectory(prefix="bench_pipeline_")
+    out_dir = Path(tmp.name)
+    cfg.outputs.predictions = str(out_dir / "predictions.jsonl")
+    sim = Simulator(SimConfig(rudder_limit_deg=20.0), get_scenario(a.scenario))
+    rover = RoverEmulator(RoverConfig(start_epoch_s=EPOCH))
+    bridge = Bridge(sim, SensorSuite(), NmeaRenderer(), rover, Faults(), start_epoch_s=EPOCH)
+    pipe = Pipeline(cfg, None)
+    sinks = Sinks(cfg.outputs, sysid=1)
+    recorder = Recorder(out_dir / "companion.tlog" if a.tlog else None, sysid=1)
+    rx = make_mav(255, 190)  # the companion link's decoder
+    gcs = make_mav(1, 191)
+    # the companion's rate requests, as companion.app sends them once the vehicle is seen
+    for name in REQUESTED:
+        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+        req = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
+                                                   1e6 / a.rate_hz, 0, 0, 0, 0, 0).pack(gcs)
+        bridge.feed_mavlink(req)
+
+    gc.collect()
+    rss0 = rss_mb()
+    t_end = a.hours * 3600.0
+    n_nmea = n_mav = n_pred = n_states = 0
+    lat_pred: list[float] = []
+    lat_state: list[float] = []
+    rss_hourly: list[tuple[float, float]] = []
+    next_hour = 3600.0
+    t_pipe = 0.0
+    clock = time.perf_counter
+    w0 = clock()
+    last_print = w0
+    while bridge.t_s < t_end - 1e-9:
+        outs = bridge.step()
+        for o in outs:
+            t = EPOCH + o.t_s
+            c0 = clock()
+            if o.channel == "nmea":
+                line = o.data.rstrip(b"\r\n")
+                n_nmea += 1
+                recorder.nmea(t, line, 0)
+                ev = pipe.feed_nmea(line, t, "nmea0")
+            else:
+                msgs = rx.parse_buffer(o.data) or []
+                ev = []
+                for m in msgs:
+                    n_mav += 1
+                    recorder.mavlink_in(t, m)
+                    ev += pipe.feed_mavlink(m, t)
+            if ev:
+                for pkt in sinks.handle(ev):
+                    recorder.mavlink_out(t, pkt)
+            c1 = clock()
+            t_pipe += c1 - c0
+            if ev:
+                kinds = {e.kind for e in ev}
+                if "state" in kinds:
+                    n_states += sum(e.kind == "state" for e in ev)
+                    lat_state.append(c1 - c0)
+                if "prediction" in kinds:
+                    n_pred += sum(e.kind == "prediction" for e in ev)
+                    lat_pred.append(c1 - c0)
+        if bridge.t_s >= next_hour - 1e-9:
+            gc.collect()
+            rss_hourly.append((bridge.t_s / 3600.0, rss_mb()))
+            next_hour += 3600.0
+        now = clock()
+        if now - last_print > 5.0 and sys.stderr.isatty():
+            last_print = now
+            print(f"\r{bridge.t_s / 3600.0:6.2f} h simulated, {now - w0:7.0f} s wall", end="",
+                  file=sys.stderr, flush=True)
+    wall = clock() - w0
+    sinks.close()
+    recorder.close()
+    gc.collect()
+    rss1 = rss_mb()
+    pred_bytes = Path(cfg.outputs.predictions).stat().st_size
+    tmp.cleanup()
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+
+    n_in = n_nmea + n_mav
+    ms = 1e3
+    print(f"bench_pipeline: {a.hours:g} simulated h of '{a.scenario}' (sim step {sim.h:g} s, MAVLink at "
+          f"{a.rate_hz:g} Hz{', tlog on' if a.tlog else ''})")
+    print(f"  inputs       {n_in} records ({n_nmea} NMEA lines, {n_mav} MAVLink messages) -> "
+          f"{n_states} states, {n_pred} predictions ({pred_bytes / 1e6:.1f} MB JSONL)")
+    print(f"  wall time    {wall:.1f} s total ({a.hours * 3600.0 / wall:.0f}x real time); companion "
+          f"pipeline {t_pipe:.1f} s, simulator + sensors + encoding {wall - t_pipe:.1f} s")
+    print(f"  throughput   {n_in / wall:.0f} records/s overall, {n_in / t_pipe:.0f} records/s in the "
+          f"companion pipeline")
+    print(f"  latency      input completing a state -> prediction out: mean {statistics.fmean(lat_pred) * ms:.2f} ms, "
+          f"p99 {pct(lat_pred, 0.99) * ms:.2f} ms, max {max(lat_pred) * ms:.2f} ms (n={len(lat_pred)})")
+    print(f"               input completing a state -> state out: mean {statistics.fmean(lat_state) * ms:.3f} ms, "
+          f"p99 {pct(lat_state, 0.99) * ms:.3f} ms (n={len(lat_state)})")
+    hourly = ", ".join(f"{h:.0f} h {r:.1f}" for h, r in rss_hourly)
+    print(f"  memory RSS   start {rss0:.1f} MB, end {rss1:.1f} MB (change {rss1 - rss0:+.1f} MB)"
+          + (f"; hourly: {hourly}" if hourly else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
