@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 from companion.current import CurrentEstimator  # noqa: E402
 from companion.identify import IdentConfig, Identifier  # noqa: E402
-from companion.observer import CurrentObserver  # noqa: E402
+from companion.observer import CurrentObserver, ObserverConfig  # noqa: E402
 from companion.predict import PredictConfig, Predictor  # noqa: E402
 from sim_bridge.manoeuvres import ShaftStep, TurningCircle, ZigZag, thesis_excitation  # noqa: E402
 from sim_bridge.simulator import SimConfig, Simulator  # noqa: E402
@@ -72,9 +72,12 @@ SCENARIOS = {
 }
 
 
+NOISE_FIELDS: set | None = None   # --noise-fields: perturb only these (None = all)
+
+
 def _noisy(rng, s):
     q = lambda x, d: round(x / d) * d
-    return dataclasses.replace(
+    n = dataclasses.replace(
         s, vn_mps=s.vn_mps + rng.normal(0, 0.05), ve_mps=s.ve_mps + rng.normal(0, 0.05),
         u_mps=q(s.u_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
         v_mps=q(s.v_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
@@ -82,15 +85,21 @@ def _noisy(rng, s):
         r_radps=s.r_radps + math.radians(rng.normal(0, 0.5) / 60.0),
         phi_rad=s.phi_rad + math.radians(rng.normal(0, 0.01)),
         delta_rad=s.delta_rad + math.radians(rng.normal(0, 0.1)))
+    if NOISE_FIELDS is None:
+        return n
+    return dataclasses.replace(s, **{f: getattr(n, f) for f in NOISE_FIELDS})
 
 
 def run_scenario(name: str, noisy: bool = False, duration_s: float = 600.0, warmup_s: float = 300.0,
-                 every_s: float = 1.0, plot_at=(320.0, 420.0, 520.0), ident_over=None, pred_over=None):
+                 every_s: float = 1.0, plot_at=(320.0, 420.0, 520.0), ident_over=None, pred_over=None, obs_over=None):
+    global NOISE_FIELDS
     make, over, opt = SCENARIOS[name]
+    if noisy not in (True, False):      # a set of field names (--noise-fields)
+        NOISE_FIELDS, noisy = set(noisy), True
     sim = Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20.0, step_s=0.1, seed=1, **over), make())
     ident = Identifier(IdentConfig(**{"surge": "nonlinear", **(ident_over or {})}))
     nod = opt.get("no_doppler", False)
-    cur_est = CurrentEstimator(observer=CurrentObserver() if nod else None)
+    cur_est = CurrentEstimator(observer=CurrentObserver(ObserverConfig(**(obs_over or {}))) if nod else None)
     pcfg = PredictConfig(**{"rudder_limit_deg": 20.0, **(pred_over or {})})
     pred = Predictor(pcfg)
     rng = np.random.default_rng(7)
@@ -258,15 +267,18 @@ def main(argv=None) -> int:
     ap.add_argument("--ident", nargs="*", default=[], metavar="KEY=VALUE",
                     help="IdentConfig overrides (Python literals), e.g. lam=0.995")
     ap.add_argument("--pred", nargs="*", default=[], metavar="KEY=VALUE", help="PredictConfig overrides")
+    ap.add_argument("--obs", nargs="*", default=[], metavar="KEY=VALUE", help="ObserverConfig overrides")
     ap.add_argument("--brief", action="store_true", help="per scenario only the model rows")
+    ap.add_argument("--noise-fields", nargs="*", help="with --noisy: perturb only these ShipState fields")
     a = ap.parse_args(argv)
     names = a.only or list(SCENARIOS)
-    io, po = _overrides(a.ident), _overrides(a.pred)
+    io, po, oo = _overrides(a.ident), _overrides(a.pred), _overrides(a.obs)
     t0 = time.perf_counter()
     n = len(names)
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
-        results = list(ex.map(run_scenario, names, [a.noisy] * n, [600.0] * n, [300.0] * n, [1.0] * n,
-                              [(320.0, 420.0, 520.0)] * n, [io] * n, [po] * n))
+        noisy = frozenset(a.noise_fields) if (a.noisy and a.noise_fields) else a.noisy
+        results = list(ex.map(run_scenario, names, [noisy] * n, [600.0] * n, [300.0] * n, [1.0] * n,
+                              [(320.0, 420.0, 520.0)] * n, [io] * n, [po] * n, [oo] * n))
     print(summarise(results, a.brief))
     save_plots(results, Path(a.out))
     print(f"plots in {a.out}/; wall {time.perf_counter() - t0:.0f} s; sensors {'noisy' if a.noisy else 'perfect'}")

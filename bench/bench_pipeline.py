@@ -70,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="zigzag20", help="sim-bridge scenario (default zigzag20, repeats)")
     ap.add_argument("--tlog", action="store_true", help="also write the companion's tlog (in + out)")
     ap.add_argument("--rate-hz", type=float, default=10.0, help="MAVLink rates requested (default 10)")
+    ap.add_argument("--tracemalloc", action="store_true",
+                    help="show where memory grew between the first simulated sixth and the end (slow)")
     a = ap.parse_args(argv)
     if not a.hours > 0:
         ap.error("--hours must be > 0")
@@ -96,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
 
     gc.collect()
     rss0 = rss_mb()
+    snap0 = None
+    if a.tracemalloc:
+        import tracemalloc
+        tracemalloc.start(8)
     t_end = a.hours * 3600.0
     n_nmea = n_mav = n_pred = n_states = 0
     lat_pred: list[float] = []
@@ -136,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
                 if "prediction" in kinds:
                     n_pred += sum(e.kind == "prediction" for e in ev)
                     lat_pred.append(c1 - c0)
+        if a.tracemalloc and snap0 is None and bridge.t_s >= t_end / 6.0:
+            gc.collect()
+            snap0 = tracemalloc.take_snapshot()
         if bridge.t_s >= next_hour - 1e-9:
             gc.collect()
             rss_hourly.append((bridge.t_s / 3600.0, rss_mb()))
@@ -150,6 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     recorder.close()
     gc.collect()
     rss1 = rss_mb()
+    growth = []
+    if a.tracemalloc and snap0 is not None:
+        snap1 = tracemalloc.take_snapshot()
+        growth = snap1.compare_to(snap0, "traceback")[:8]
     pred_bytes = Path(cfg.outputs.predictions).stat().st_size
     tmp.cleanup()
     if sys.stderr.isatty():
@@ -172,6 +185,10 @@ def main(argv: list[str] | None = None) -> int:
     hourly = ", ".join(f"{h:.0f} h {r:.1f}" for h, r in rss_hourly)
     print(f"  memory RSS   start {rss0:.1f} MB, end {rss1:.1f} MB (change {rss1 - rss0:+.1f} MB)"
           + (f"; hourly: {hourly}" if hourly else ""))
+    for st in growth:
+        print(f"  grew {st.size_diff / 1e3:+9.1f} kB in {st.count_diff:+d} blocks at")
+        for fr in st.traceback.format()[-6:]:
+            print("      " + fr)
     return 0
 
 

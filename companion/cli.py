@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -204,6 +205,12 @@ def main(argv: list[str] | None = None) -> int:
     except json.JSONDecodeError as e:
         print(f"{PROG}: not a valid JSON file ({e})", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `companion config --example | head`: the reader left
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no 2nd error at exit
+        except OSError:
+            pass
+        return 0
     except OSError as e:  # missing file, a folder where a file should be, no permission...
         where = f" {e.filename}" if e.filename else ""
         print(f"{PROG}: cannot open{where}: {e.strerror or e}", file=sys.stderr)
@@ -213,8 +220,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
-    except BrokenPipeError:  # e.g. `companion config --example | head`
-        return 0
 
 
 if __name__ == "__main__":

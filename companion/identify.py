@@ -39,13 +39,21 @@ linearisation about straight running).
 Surge (eq. 2.6) may take ``surge_terms`` too: ``vv`` (v^2, the hull's X_vv, missing from 2.6)
 and ``un`` (u |n|: thrust falls with the advance ratio, K_T = a - b J).
 
-Usability (``IdentifiedModel.usable``, what the predictor trusts): a latch with hysteresis.
-It sets once the eigenvalues have been steady over ``converge_window_s`` (the ``converged``
-flag, unchanged) and the one-step prediction residual of every output is small relative to its
-signal (``usable_set_nrmse``); it then stays set while the model adapts (a forgetting estimator
-on a nonlinear ship never stops moving its eigenvalues) and clears only on a divergence reset,
-non-finite parameters, or a residual that degrades beyond ``usable_clear_nrmse``. A model with
-a fast unstable mode (real part above ``usable_max_growth_1ps``) is not usable while it lasts.
+Usability (``IdentifiedModel.usable``, what the predictor trusts) is a latch with hysteresis
+on a *simulation skill* check, not on the eigenvalues: a forgetting estimator on a nonlinear
+ship never stops moving its eigenvalues (the ``converged`` flag, eigenvalues steady over
+``converge_window_s``, is kept and reported, but it flickers there), and one-step residuals are
+dominated by sensor noise on differenced rates. Every ``usable_check_s`` the current model is
+run open loop over the last ``usable_window_s`` of recorded inputs (rudder, speed, and for
+surge the recorded v, r, n) from the recorded start state, the way the predictor uses it
+(eq. 4.18-4.19), and each output's RMS error is divided by that of persistence (the start state
+held, which is what CTRV does for the rates). Outputs that moved less than
+``usable_min_change`` (prime-I) are not judged. Skill (the mean ratio) below
+``usable_set_skill`` on two consecutive checks sets the latch; above ``usable_clear_skill`` on
+two consecutive checks, a divergence reset, or non-finite parameters clear it. Sensor noise
+adds to both errors alike and does not accumulate, so the check holds with noisy data. A model
+with a fast unstable mode about the present state (real part above ``usable_max_growth_1ps``)
+is not usable while it lasts.
 
 Twin rudders/shafts: ``ShipState.delta_rad``, ``delta_sq_rad2`` and ``n_abs_n_rpm2`` are already
 the superposed inputs (eq. 2.1, 2.2), so nothing else is needed here.
@@ -90,6 +98,13 @@ LATERAL_TERMS = {
     # k = (U0/U)^2: roll restoring W' GM' phi with W' proportional to 1/U^2 (containership.md 1.5)
     "phi_U2": lambda v, p, r, f, k: f * (k - 1.0),
 }
+# the states each term is made of: a term is used only by models that have them all
+_V, _R, _F = frozenset("v"), frozenset("r"), frozenset(("phi",))
+TERM_STATES = {"vvv": _V, "rrr": _R, "vvr": _V | _R, "vrr": _V | _R, "vvphi": _V | _F,
+               "vphiphi": _V | _F, "rrphi": _R | _F, "rphiphi": _R | _F, "|v|v": _V, "|r|r": _R,
+               "|v|r": _V | _R, "|r|v": _V | _R, "|phi|phi": _F, "phi_U2": _F}
+assert set(TERM_STATES) == set(LATERAL_TERMS)
+
 # Extra surge regressors (scaled like surge_regressor): v^2 (X_vv) and u |n| (K_T = a - b J)
 SURGE_EXTRA = ("vv", "un")
 
@@ -100,7 +115,7 @@ class IdentConfig:
     directional forgetting, auto reset at cond > 0.5e6 with P + 10 I, P0 = 5000 I)."""
 
     model: str = "sway_roll_yaw"     # yaw | sway_yaw | sway_roll_yaw
-    surge: str = "constant"          # constant | nonlinear (table 4.4 case 1 / 2)
+    surge: str = "nonlinear"         # constant | nonlinear (table 4.4 case 1 / 2)
     length_m: float = 175.0          # prime-I length L (the lead may copy ship.length_m here)
     u0_mps: float = 7.0              # service speed U0 (eq. 4.13; reporting of F, G at U0)
     h_s: float = 0.2                 # estimator / model step
@@ -127,11 +142,14 @@ class IdentConfig:
     min_converge_s: float = 10.0
     input_hold: str = "mean"         # zoh: delta[k-1]; mean: (delta[k-1] + delta[k]) / 2 (servo moves in a step)
     roll_row: str = "trapezoid"      # a-priori phi row in the augmented F: euler [0 tau 0 1] | trapezoid
-    lateral_terms: tuple[str, ...] = ()   # nonlinear steering terms (LATERAL_TERMS), thesis ch. VI
-    surge_terms: tuple[str, ...] = ()     # extra surge terms (SURGE_EXTRA)
-    usable_tc_s: float = 30.0        # residual statistics time constant (usability)
-    usable_set_nrmse: float = 0.5    # residual RMS / signal RMS below this (each output) to set
-    usable_clear_nrmse: float = 1.5  # ... above this (any output, with excitation) clears it
+    # nonlinear steering terms (LATERAL_TERMS), thesis ch. VI; () = the thesis' linear model
+    lateral_terms: tuple[str, ...] = ("|v|v", "|r|r", "|v|r", "|r|v", "phi_U2")
+    surge_terms: tuple[str, ...] = ("vv", "un")   # extra surge terms (SURGE_EXTRA); () = eq. 2.6
+    usable_window_s: float = 30.0    # simulation-skill window (usability)
+    usable_check_s: float = 10.0     # ... run every this many seconds
+    usable_set_skill: float = 0.5    # model / persistence RMS error below this (twice) sets usable
+    usable_clear_skill: float = 1.5  # ... above this (twice) clears it
+    usable_min_change: float = 0.005  # prime-I RMS change an output needs to be judged
     usable_max_growth_1ps: float = 0.01   # a mode growing faster than this is not usable
 
     def __post_init__(self) -> None:
@@ -145,8 +163,6 @@ class IdentConfig:
         bad = [t for t in self.surge_terms if t not in SURGE_EXTRA]
         if bad:
             raise ValueError(f"identify.surge_terms: unknown {bad}; known: {list(SURGE_EXTRA)}")
-        if "p" not in MODELS[self.model][1] and any("phi" in t for t in self.lateral_terms):
-            raise ValueError("identify.lateral_terms with phi need the sway_roll_yaw model")
         if self.surge not in ("constant", "nonlinear"):
             raise ValueError("identify.surge must be 'constant' or 'nonlinear'")
         if self.length_m <= 0 or self.u0_mps <= 0 or self.h_s <= 0:
@@ -295,8 +311,8 @@ class IdentifiedModel:
     ``A``/``B``: dimensional continuous matrices (logm, eq. 4.10) in state order ``states``;
     ``eig``: their eigenvalues (1/s); biases in rad (measured = true + bias);
     ``terms``/``N_p``: nonlinear steering terms and their prime-I rate coefficients
-    (n_out x n_terms); ``surge_terms``: extra surge regressors; ``nrmse``: per-output one-step
-    residual RMS relative to the signal RMS (usability).
+    (n_out x n_terms); ``surge_terms``: extra surge regressors; ``skill``: per-output open-loop
+    simulation error relative to persistence over the last usability window (skill).
     """
 
     kind: str
@@ -332,10 +348,14 @@ class IdentifiedModel:
     terms: tuple = ()
     N_p: np.ndarray = field(default_factory=lambda: _ro(np.zeros((0, 0))))
     surge_terms: tuple = ()
-    nrmse: dict = field(default_factory=dict)
+    skill: dict = field(default_factory=dict)
 
     # -- PredictionModel -------------------------------------------------------------------
     prime_I: ClassVar[bool] = True   # lateral_step takes the next step's speed (U1_mps)
+
+    def __post_init__(self) -> None:
+        # plain floats for the scalar surge step (called every prediction step)
+        object.__setattr__(self, "_sa", tuple(float(a) for a in self.surge_a))
 
     def lateral_step(self, v: float, p: float, r: float, phi: float, delta_R_rad: float,
                      U_mps: float, first: bool, U1_mps: float | None = None) -> tuple[float, float, float]:
@@ -368,9 +388,8 @@ class IdentifiedModel:
         """u[k+1] (eq. 2.6); the constant-surge model returns u."""
         if self.surge_kind == "constant":
             return u
-        s = surge_regressor(u, v, r, delta_sq_rad2, n_abs_n_rpm2, self.u0_mps, self.length_m,
-                            self.n_ref_rpm, self.surge_terms)
-        acc = float(self.surge_a @ s)
+        acc = surge_acc(self._sa, u, v, r, delta_sq_rad2, n_abs_n_rpm2, self.u0_mps, self.length_m,
+                        self.n_ref_rpm, self.surge_terms)
         if first and self.surge_C.size:
             acc += float(self.surge_C @ self.surge_eps)
         return u + self.h_s * acc * self.u0_mps ** 2 / self.length_m
@@ -418,8 +437,8 @@ class IdentifiedModel:
             row[f"trace_{k}"] = float(v)
         for k, v in self.conds.items():
             row[f"cond_{k}"] = float(v)
-        for k, v in self.nrmse.items():
-            row[f"nrmse_{k}"] = float(v)
+        for k, v in self.skill.items():
+            row[f"skill_{k}"] = float(v)
         return row
 
 
@@ -438,6 +457,20 @@ def surge_regressor(u, v, r, dsq, nn, U0, L, n_ref, extra=()):
     return np.array(base)
 
 
+def surge_acc(a, u, v, r, dsq, nn, U0, L, n_ref, extra=()) -> float:
+    """``a . surge_regressor(...)`` in scalar float math (the prediction's inner loop)."""
+    acc = (a[0] * u / U0 + a[1] * abs(u) * u / (U0 * U0) + a[2] * v * r * L / (U0 * U0)
+           + a[3] * r * r * L * L / (U0 * U0) + a[4] * dsq + a[5] * nn / (n_ref * n_ref))
+    i = 6
+    for t in extra:
+        if t == "vv":
+            acc += a[i] * v * v / (U0 * U0)
+        else:
+            acc += a[i] * u * math.copysign(math.sqrt(abs(nn)), nn) / (U0 * n_ref)
+        i += 1
+    return acc + a[i]
+
+
 # per unit of the scaled extra regressor, the dimensional regressor's scale (discrete_params)
 _SURGE_EXTRA_SCALE = {"vv": lambda U0, nr: 1.0 / U0 ** 2, "un": lambda U0, nr: 1.0 / (U0 * nr)}
 
@@ -450,7 +483,8 @@ class Identifier:
     def __init__(self, cfg: IdentConfig | None = None) -> None:
         self.cfg = cfg = cfg if cfg is not None else IdentConfig()
         self.outputs, self.states = MODELS[cfg.model]
-        self.terms = tuple(cfg.lateral_terms)
+        # terms of states the model lacks (v in the yaw model, phi without roll) are dropped
+        self.terms = tuple(t for t in cfg.lateral_terms if TERM_STATES[t] <= set(self.states))
         self._term_fns = tuple(LATERAL_TERMS[t] for t in self.terms)
         bias_on = {"v": cfg.bias_v, "p": cfg.bias_p, "r": cfg.bias_r}
         self.bias_rows = np.array([bias_on[o] for o in self.outputs])
@@ -466,9 +500,10 @@ class Identifier:
             self._need.add("v_mps")
         if "p" in self.states:
             self._need |= {"p_radps", "phi_rad"}
-        if self.surge_est is not None:
-            self._need |= {"v_mps", "delta_sq_rad2", "n_abs_n_rpm2"}
         self._need_t = tuple(sorted(self._need))
+        # surge inputs: missing ones skip the surge update only (a ship without shaft-speed data
+        # still identifies its steering)
+        self._need_surge = ("v_mps", "delta_sq_rad2", "n_abs_n_rpm2") if self.surge_est is not None else ()
         self._prev: tuple | None = None
         self._x = np.zeros(ns + 2 + nt)
         self.t_s = math.nan
@@ -479,10 +514,11 @@ class Identifier:
         self._eig_hist: deque = deque()
         self._converged = False
         self._converged_since = math.nan
-        # usability: exponentially weighted prior-error and signal second moments per output
-        n_out = len(self.outputs) + (1 if self.surge_est is not None else 0)
-        self._e2 = np.zeros(n_out)
-        self._y2 = np.zeros(n_out)
+        # usability: recent regression records for the simulation-skill check
+        self._buf: deque = deque()
+        self._next_check = -math.inf
+        self._skill: dict[str, float] = {}
+        self._n_good = self._n_bad = 0
         self._usable = False
         self._n_div_seen = 0
         self._max_growth = math.nan
@@ -498,6 +534,7 @@ class Identifier:
                 or not math.isfinite(state.t_s):
             self.n_invalid += 1
             self._prev = None        # never regress across a hole
+            self._buf.clear()
             return False
         u, r = state.u_mps, state.r_radps
         v = state.v_mps if "v_mps" in self._need else 0.0
@@ -505,6 +542,7 @@ class Identifier:
         if U < cfg.min_speed_mps:
             self.n_invalid += 1
             self._prev = None
+            self._buf.clear()
             return False
         L = cfg.length_m
         xs = {"v": v / U, "r": r * L / U}
@@ -518,9 +556,10 @@ class Identifier:
             t_now = [f(*a) for f in self._term_fns]
         else:
             t_now = ()
-        cur = (state.t_s, U, x_now, state.delta_rad, u, v, r,
-               state.delta_sq_rad2 if self.surge_est is not None else 0.0,
-               state.n_abs_n_rpm2 if self.surge_est is not None else 0.0, t_now)
+        sv = (state.v_mps, state.delta_sq_rad2, state.n_abs_n_rpm2) if self._need_surge else ()
+        surge_ok = bool(sv) and state.ok(*self._need_surge) and all(map(math.isfinite, sv))
+        cur = (state.t_s, U, x_now, state.delta_rad, u, sv[0] if surge_ok else math.nan, r,
+               sv[1] if surge_ok else math.nan, sv[2] if surge_ok else math.nan, t_now)
         prev = self._prev
         self._prev = cur
         self.t_s = state.t_s
@@ -529,6 +568,7 @@ class Identifier:
         dt = state.t_s - prev[0]
         if not (0.0 < dt <= cfg.max_gap_factor * cfg.h_s):
             self.n_gaps += 1
+            self._buf.clear()
             return False
         tau = dt * 0.5 * (U + prev[1]) / L
         ns, nt = len(self.states), len(self.terms)
@@ -537,28 +577,28 @@ class Identifier:
         x[ns] = prev[3] if cfg.input_hold == "zoh" else 0.5 * (prev[3] + state.delta_rad)
         x[ns + 1: ns + 1 + nt] = prev[9]
         x[ns + 1 + nt] = 1.0
-        a_w = min(1.0, dt / cfg.usable_tc_s) if cfg.usable_tc_s > 0 else 1.0
-        e2, y2 = self._e2, self._y2
         for i, o in enumerate(self.outputs):
             j = self.states.index(o)
             y = (x_now[j] - prev[2][j]) / tau
             est = self.est[i]
-            e = est.update(x[: est.n_base], y)
-            if math.isfinite(e):
-                e2[i] += a_w * (e * e - e2[i])
-                y2[i] += a_w * (y * y - y2[i])
-        if self.surge_est is not None:
+            est.update(x[: est.n_base], y)
+        srec = None
+        if surge_ok and math.isfinite(prev[5]):
             s = surge_regressor(prev[4], prev[5], prev[6], prev[7], prev[8], cfg.u0_mps, L,
                                 cfg.n_ref_rpm, cfg.surge_terms)
-            # surge: the signal is the acceleration about its mean (a constant e0 is trivial)
-            y = (u - prev[4]) / dt * L / cfg.u0_mps ** 2
-            e = self.surge_est.update(s, y)
-            if math.isfinite(e):
-                e2[-1] += a_w * (e * e - e2[-1])
-                y2[-1] += a_w * (y * y - y2[-1])
+            self.surge_est.update(s, (u - prev[4]) / dt * L / cfg.u0_mps ** 2)
+            srec = (prev[5], prev[6], prev[7], prev[8], dt, prev[4], u)
         self.n_updates += 1
+        buf = self._buf
+        buf.append((state.t_s, prev[2], x_now, float(x[ns]), tau, prev[1], srec))
+        while buf and buf[0][0] < state.t_s - cfg.usable_window_s - 1e-9:
+            buf.popleft()
         if self.n_updates % max(1, int(round(1.0 / cfg.h_s))) == 0:
             self._track_convergence()
+        if state.t_s >= self._next_check and len(buf) > 1 \
+                and buf[-1][0] - buf[0][0] >= cfg.usable_window_s - 2 * cfg.h_s:
+            self._next_check = state.t_s + cfg.usable_check_s
+            self._skill_check()
         return True
 
     # -- parameters ------------------------------------------------------------------------
@@ -590,12 +630,93 @@ class Identifier:
         F = augmented_F(A_p, self.outputs, self.states, tau0, cfg.roll_row)
         return discrete_eigenvalues(F, tau0, cfg.u0_mps, cfg.length_m)
 
-    def nrmse(self) -> np.ndarray:
-        """Per output (lateral, then surge) one-step prior-error RMS / signal RMS over the last
-        ``usable_tc_s`` (exponentially weighted); nan before any signal."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self._y2 > 0, np.sqrt(self._e2 / np.where(self._y2 > 0, self._y2, 1.0)),
-                            math.nan)
+    def _skill_check(self) -> None:
+        """Open-loop run of the present model over the buffered window (module docstring):
+        per output, RMS(simulated - measured) / RMS(start value - measured); then the latch."""
+        cfg = self.cfg
+        buf = self._buf
+        A_p, B_p, e0_p, _, _, N_p = self._lateral_params()
+        if not (np.all(np.isfinite(A_p)) and np.all(np.isfinite(N_p))):
+            return
+        states = self.states
+        ns = len(states)
+        outs = [states.index(o) for o in self.outputs]
+        rows = [(j, A_p[i].tolist(), float(B_p[i]), float(e0_p[i]), N_p[i].tolist())
+                for i, j in enumerate(outs)]
+        ip = states.index("p") if "p" in states else -1
+        iphi = states.index("phi") if "phi" in states else -1
+        trap = cfg.roll_row == "trapezoid"
+        fns = self._term_fns
+        U0sq = cfg.u0_mps ** 2
+        col = {"v": 0, "p": 1, "r": 2, "phi": 3}
+        pos = [col[s_] for s_ in states]
+        x = [float(v) for v in buf[0][1]]
+        x0 = list(x)
+        no = len(outs)
+        err = [0.0] * no
+        pers = [0.0] * no
+        a = [0.0, 0.0, 0.0, 0.0]
+        for (_, _, xn, d, tau, U, _) in buf:
+            if fns:
+                for q, s_ in zip(pos, x):
+                    a[q] = s_
+                kk = U0sq / (U * U)
+                tv = [f(a[0], a[1], a[2], a[3], kk) for f in fns]
+            xnew = list(x)
+            for (j, Ar, b, e0, Nr) in rows:
+                rate = b * d + e0
+                for c_, s_ in zip(Ar, x):
+                    rate += c_ * s_
+                if fns:
+                    for c_, t_ in zip(Nr, tv):
+                        rate += c_ * t_
+                xnew[j] = x[j] + tau * rate
+            if iphi >= 0:
+                xnew[iphi] = x[iphi] + tau * (0.5 * (x[ip] + xnew[ip]) if trap else x[ip])
+            x = xnew
+            for i, j in enumerate(outs):
+                e = x[j] - xn[j]
+                err[i] += e * e
+                e = x0[j] - xn[j]
+                pers[i] += e * e
+        n = len(buf)
+        names = list(self.outputs)
+        if self.surge_est is not None and all(rec[6] is not None for rec in buf):
+            th = self.surge_est.theta[: self.surge_est.n_base].tolist()
+            L, U0 = cfg.length_m, cfg.u0_mps
+            g = U0 * U0 / L
+            u = u0 = buf[0][6][5]
+            eu = pu = 0.0
+            for rec in buf:
+                v_, r_, dsq, nn, dt, _, u_meas = rec[6]
+                u += dt * g * surge_acc(th, u, v_, r_, dsq, nn, U0, L, cfg.n_ref_rpm, cfg.surge_terms)
+                e = (u - u_meas) / U0
+                eu += e * e
+                e = (u0 - u_meas) / U0
+                pu += e * e
+            err.append(eu)
+            pers.append(pu)
+            names.append("u")
+        floor = n * cfg.usable_min_change ** 2
+        skill = {}
+        for name, e, p_ in zip(names, err, pers):
+            # a simulation that blew up (inf / nan error) is judged as bad as it gets
+            skill[name] = (math.sqrt(e / p_) if math.isfinite(e) else math.inf) if p_ > floor else math.nan
+        self._skill = skill
+        judged = [v for v in skill.values() if not math.isnan(v)]
+        if not judged:
+            return
+        sk = sum(min(v, 10.0) for v in judged) / len(judged) if all(map(math.isfinite, judged)) else math.inf
+        if sk < cfg.usable_set_skill:
+            self._n_good, self._n_bad = self._n_good + 1, 0
+        elif sk > cfg.usable_clear_skill:
+            self._n_good, self._n_bad = 0, self._n_bad + 1
+        else:
+            self._n_good = self._n_bad = 0
+        if not self._usable and self._n_good >= 2:
+            self._usable = True
+        elif self._usable and self._n_bad >= 2:
+            self._usable = False
 
     def _track_convergence(self) -> None:
         cfg = self.cfg
@@ -649,22 +770,16 @@ class Identifier:
         return float(np.max(discrete_eigenvalues(F, tau0, U, cfg.length_m).real))
 
     def _update_usable(self, finite: bool) -> None:
-        """The usability latch (see the module docstring): set on convergence with small
-        residuals, cleared on divergence, non-finite parameters or a badly degraded residual."""
-        cfg = self.cfg
+        """Clear the usability latch on a divergence reset or non-finite parameters (the skill
+        check in ``_skill_check`` sets and clears it otherwise)."""
         n_div = sum(e.n_divergences for e in self.est)
         if self.surge_est is not None:
             n_div += self.surge_est.n_divergences
-        nr = self.nrmse()
-        excited = self._y2 > 0
         if n_div != self._n_div_seen or not finite:
             self._n_div_seen = n_div
             self._usable = False
-        elif self._usable:
-            if np.any(excited & (nr > cfg.usable_clear_nrmse)):
-                self._usable = False
-        elif self._converged and np.all(excited) and np.all(nr < cfg.usable_set_nrmse):
-            self._usable = True
+            self._n_good = 0
+            self._buf.clear()
 
     @property
     def converged(self) -> bool:
@@ -738,8 +853,6 @@ class Identifier:
         head = "converged" if conv else ("identifying" if self.n_updates else "no data")
         if usable and not conv:
             head = "usable (adapting)"
-        nr = self.nrmse()
-        names = list(self.outputs) + (["u"] if self.surge_est is not None else [])
         status = f"{head}; updates {self.n_updates}, invalid {self.n_invalid}, gaps {self.n_gaps}" \
                  f", resets {sum(e.n_resets for e in self.est)}, divergences {n_div}; " + " ".join(statuses)
         return IdentifiedModel(
@@ -750,7 +863,7 @@ class Identifier:
             bias_rudder_rad=db, bias_roll_rad=pb, K_nomoto_1ps=K, T_nomoto_s=T, traces=traces,
             conds=conds, converged=conv, usable=usable, status=status, n_updates=self.n_updates,
             terms=self.terms, N_p=_ro(N_p), surge_terms=tuple(cfg.surge_terms),
-            nrmse={k: float(v) for k, v in zip(names, nr)})
+            skill=dict(self._skill))
 
     def params_row(self) -> dict[str, float]:
         return self.snapshot().params_row()

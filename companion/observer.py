@@ -32,8 +32,8 @@ from companion.state import ShipState
 class ObserverConfig:
     gps_vel_std_mps: float = 0.05        # GPS Doppler velocity noise (per axis)
     log_std_mps: float = 0.02            # longitudinal log noise
-    q_current_mps_per_sqrt_s: float = 0.002   # current random walk
-    q_sway_model_mps_per_sqrt_s: float = 0.005  # model error on the sway step
+    q_current_mps_per_sqrt_s: float = 0.0005  # current random walk (0.03 m/s per hour)
+    q_sway_model_mps_per_sqrt_s: float = 0.015   # model error on the sway step
     q_sway_free_mps_per_sqrt_s: float = 0.05    # no model: sway random walk ...
     sway_decay_tc_s: float = 30.0        # ... decaying toward 0 with this time constant
     q_surge_mps_per_sqrt_s: float = 0.02

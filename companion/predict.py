@@ -278,6 +278,8 @@ class Predictor:
         prime = c.prime_speed_update and bool(getattr(model, "prime_I", False))
         noise = c.first_step_noise
         surge = model.surge_step
+        if not state.ok("n_abs_n_rpm2") and getattr(model, "surge_kind", "") == "nonlinear":
+            surge = _hold_surge   # eq. 2.6 without the thrust input would stop the ship
         sqrt, cos, sin = math.sqrt, math.cos, math.sin
         for k in range(n_steps):
             first = noise and k == 0
@@ -324,6 +326,10 @@ class Predictor:
             phi_min -= pb
             phi_max -= pb
         return self._finish(state, name, True, ok, pts, phi_min, phi_max, cur)
+
+
+def _hold_surge(u, v, r, dsq, nn, first):
+    return u
 
 
 def _fast_lateral(model):

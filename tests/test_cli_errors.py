@@ -158,3 +158,15 @@ def test_error_messages_name_the_fix(setup):
     assert "lenght_m" in res[("companion", "config unknown key")][1]
     assert "zigzag20" in res[("sim-bridge", "unknown scenario")][1]
     assert "udpout:HOST:PORT" in res[("sim-bridge", "unknown URL kind")][1]
+
+
+def test_output_into_a_closed_pipe_is_not_an_error(setup):
+    """``companion config --example | head -0``: a reader that goes away is not a user
+    mistake: exit 0, nothing on stderr (cli.py's BrokenPipeError branch)."""
+    p = subprocess.Popen([need("companion"), "config", "--example"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, env=setup["env"])
+    p.stdout.close()  # the reader is gone before the first write
+    err = p.stderr.read().decode(errors="replace")
+    rc = p.wait(30)
+    assert "Traceback" not in err
+    assert (rc, err) == (0, ""), f"exit {rc}, stderr {err!r}"

@@ -99,19 +99,20 @@ def test_companion_behind_mavproxy_reaches_a_ground_station_on_another_output(tm
             listener.close()
         procs.stop_all()
     # MAVProxy logged what the companion sent it (its tlog, read with pymavlink)
+    # ... and MAVProxy logged what the companion sent it (its own tlog, read with pymavlink)
     tlog = mp_dir / "mav.tlog"
-    if tlog.is_file() and tlog.stat().st_size > 0:
-        mavutil = mavlink_msg_module()
-        log = mavutil.mavlink_connection(str(tlog))
-        seen = set()
-        while True:
-            m = log.recv_match()
-            if m is None:
-                break
-            if m.get_srcComponent() == 191:
-                seen.add(m.get_type())
-        print(f"MAVProxy's tlog holds from compid 191: {sorted(seen)}")
-        assert {"HEARTBEAT", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT"} <= seen
+    assert tlog.is_file() and tlog.stat().st_size > 0, "MAVProxy wrote no tlog"
+    mavutil = mavlink_msg_module()
+    log = mavutil.mavlink_connection(str(tlog))
+    seen = set()
+    while True:
+        m = log.recv_match()
+        if m is None:
+            break
+        if m.get_srcComponent() == 191:
+            seen.add(m.get_type())
+    print(f"MAVProxy's tlog holds from compid 191: {sorted(seen)}")
+    assert {"HEARTBEAT", "DEBUG_FLOAT_ARRAY", "NAMED_VALUE_FLOAT"} <= seen
 
 
 # --------------------------------------------------------------------------------------------

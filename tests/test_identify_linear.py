@@ -32,6 +32,9 @@ B_TRUE = B_TRUE_VRP[PERM]
 EIG_TRUE = np.linalg.eigvals(A_TRUE)
 ROLL_OMEGA = abs(EIG_TRUE[np.argmax(np.abs(EIG_TRUE.imag))])     # |lambda| of the roll pair
 VALID = frozenset({"u_mps", "v_mps", "p_radps", "r_radps", "phi_rad", "delta_rad"})
+# The thesis' verification build-up (ch. V.A) identifies the thesis' linear model; the default
+# model adds nonlinear steering terms (companion.identify, thesis ch. VI), tested separately.
+THESIS = dict(lateral_terms=(), surge="constant")
 
 
 def eig_error(est: np.ndarray, true: np.ndarray) -> float:
@@ -98,7 +101,7 @@ def decoupled_states(keep: list[int], U_of_t=None) -> list[ShipState]:
 
 
 def test_sway_roll_yaw_matches_true_A_B():
-    ident, t_conv, errs = run(linear_states(), IdentConfig(), EIG_TRUE)
+    ident, t_conv, errs = run(linear_states(), IdentConfig(**THESIS), EIG_TRUE)
     m = ident.snapshot()
     print(f"\nsway-roll-yaw ELS nc=5: eigenvalues within 10 % from t = {t_conv:.0f} s "
           f"(thesis ~250 s); final worst error {errs[-1]:.4f}; eig {np.round(m.eig, 5)}")
@@ -119,7 +122,7 @@ def test_sway_roll_yaw_matches_true_A_B():
 
 
 def test_rls_converges_faster_noise_free():
-    ident, t_conv, errs = run(linear_states(), IdentConfig(nc=0), EIG_TRUE)
+    ident, t_conv, errs = run(linear_states(), IdentConfig(nc=0, **THESIS), EIG_TRUE)
     print(f"\nsway-roll-yaw RLS: within 10 % from t = {t_conv:.0f} s; final {errs[-1]:.4f}")
     assert t_conv < 250.0 and errs[-1] < 0.03
 
@@ -129,7 +132,7 @@ def test_yaw_and_sway_yaw_models_converge(model, keep, thesis_s):
     states = decoupled_states(keep)
     A = A_TRUE[np.ix_(keep, keep)]
     true = np.linalg.eigvals(A)
-    ident, t_conv, errs = run(states, IdentConfig(model=model), true, every=1)
+    ident, t_conv, errs = run(states, IdentConfig(model=model, **THESIS), true, every=1)
     m = ident.snapshot()
     # first excitation at 30 s: report convergence time from the first rudder order
     print(f"\n{model}: eigenvalues within 10 % {t_conv - 30:.0f} s after the first rudder order "
@@ -146,7 +149,7 @@ def test_yaw_and_sway_yaw_models_converge(model, keep, thesis_s):
 def test_on_coupled_data_simpler_models_settle():
     """Yaw and sway-yaw on the full (rolling) linear ship: estimates settle (converged flag)."""
     for model in ("yaw", "sway_yaw"):
-        ident = Identifier(IdentConfig(model=model))
+        ident = Identifier(IdentConfig(model=model, **THESIS))
         for s in linear_states():
             ident.update(s)
         m = ident.snapshot()
@@ -158,7 +161,7 @@ def test_parameters_do_not_drift_with_speed():
     dynamics 36 % slower): the delta-form prime-I estimates stay put (DESIGN.md sec. 3)."""
     slow = [dataclasses.replace(s, t_s=s.t_s + 610.0)
             for s in decoupled_states([0, 1, 2, 3], lambda t: 4.5)]
-    ident = Identifier(IdentConfig(nc=0))
+    ident = Identifier(IdentConfig(nc=0, **THESIS))
     for s in decoupled_states([0, 1, 2, 3]):
         ident.update(s)
     at300 = ident.snapshot()
@@ -176,7 +179,7 @@ def test_biases_recovered():
     """Sec. V.E.2: rudder sensor reads +1.5 deg, roll sensor -2 deg (truth unbiased)."""
     st = [dataclasses.replace(s, delta_rad=s.delta_rad + math.radians(1.5),
                               phi_rad=s.phi_rad - math.radians(2.0)) for s in linear_states()]
-    ident = Identifier(IdentConfig())
+    ident = Identifier(IdentConfig(**THESIS))
     worst = 0.0
     for s in st:
         ident.update(s)

@@ -20,7 +20,8 @@ T_F = 0.2 / (1 - 0.99)  # forgetting time constant, 20 s
 def run():
     sim = Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20, step_s=0.2), thesis_excitation())
     states = [to_ship_state(s) for s in sim.run(600.0)]
-    ident = Identifier(IdentConfig(surge="nonlinear"))
+    # the thesis' linear sway-roll-yaw model (sec. V.F) with the eq. 2.6 surge equation
+    ident = Identifier(IdentConfig(surge="nonlinear", lateral_terms=(), surge_terms=()))
     snaps, uerr = {}, []
     for i, s in enumerate(states):
         if i > 0 and i % 25 == 0 and ident.n_updates > 300:

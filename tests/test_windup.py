@@ -28,6 +28,8 @@ A_TRUE, B_TRUE = _A[np.ix_(P4, P4)], _B[P4]
 EIG_TRUE = np.linalg.eigvals(A_TRUE)
 VALID = frozenset({"u_mps", "v_mps", "p_radps", "r_radps", "phi_rad", "delta_rad"})
 T_EXCITE = 400.0
+# the thesis' linear estimator (sec. V.B); the default's nonlinear terms are not at issue here
+THESIS = dict(lateral_terms=(), surge="constant")
 
 
 def eig_error(est, true=EIG_TRUE):
@@ -68,7 +70,7 @@ def converged(cfg: IdentConfig) -> Identifier:
 
 def test_exponential_forgetting_winds_up():
     lam = 0.99
-    ident = converged(IdentConfig(forgetting="exponential", reset_cond=0.0))
+    ident = converged(IdentConfig(forgetting="exponential", reset_cond=0.0, **THESIS))
     tr0 = [e.trace for e in ident.est]
     traces = []
     for s in straight(T_EXCITE, 300.0, jitter_deg=0.0):
@@ -87,7 +89,7 @@ def test_exponential_forgetting_winds_up():
 
 
 def test_directional_forgetting_with_reset_bounded_for_an_hour():
-    ident = converged(IdentConfig())          # defaults: directional + reset at 0.5e6 -> P + 10 I
+    ident = converged(IdentConfig(**THESIS))  # defaults: directional + reset at 0.5e6 -> P + 10 I
     m0 = ident.snapshot()
     err0 = eig_error(m0.eig)
     tr_max = np.zeros(3)
@@ -116,7 +118,7 @@ def test_directional_forgetting_with_reset_bounded_for_an_hour():
 
 def test_thesis_directional_form_stays_finite_with_reset():
     """Eq. 3.62 (inverse of P) with the reset: no NaN escapes, divergences are reported."""
-    ident = converged(IdentConfig(forgetting="directional_thesis"))
+    ident = converged(IdentConfig(forgetting="directional_thesis", **THESIS))
     for s in straight(T_EXCITE, 600.0, jitter_deg=0.2):
         ident.update(s)
     m = ident.snapshot()
