@@ -27,6 +27,8 @@ def plot_params(params_csv, out_dir) -> list[str]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t = cols.get("t_s", [])
+    t0 = t[0] if t else 0.0
+    t = [x - t0 for x in t]  # seconds from the first row (live runs carry UNIX times)
     stem = Path(params_csv).stem
     paths: list[str] = []
     groups = {
@@ -43,7 +45,7 @@ def plot_params(params_csv, out_dir) -> list[str]:
             ax.plot(t, cols[k], label=k, lw=1)
         if name == "covariance":
             ax.set_yscale("log")
-        ax.set_xlabel("time (s)")
+        ax.set_xlabel("time from start (s)")
         ax.set_title(f"{stem}: {name}")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=6, ncol=4)
