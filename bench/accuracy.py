@@ -10,7 +10,15 @@ adds sensor noise like sim_bridge/sensors.py defaults.
 
 The "model" rows use the identified model's snapshot at every instant (forced, so the rows
 show the model itself); ``usable`` is the fraction of those instants at which the identifier
-flagged it usable (otherwise the published prediction falls back to CTRV).
+flagged it usable; the "pub" rows are what the pipeline publishes (the model while usable,
+else the CTRV fall-back). The last line checks the issue-6 goals.
+
+Experiments (measure a change across the whole suite, not one scenario):
+
+    --ident lateral_terms='()' diff_window_s=0   # the thesis' linear one-step model
+    --pred first_step_noise=False                # PredictConfig overrides
+    --obs q_sway_model_mps_per_sqrt_s=0.02       # ObserverConfig overrides (no-Doppler)
+    --noisy --noise-fields r_radps u_mps         # noise on some sensors only
 """
 
 from __future__ import annotations

@@ -11,8 +11,10 @@ companion runs, at full speed, in one process and without sockets.
 Prints: wall time (total, and the companion's share without the simulator), input records/s,
 latency from the input that completes a state to the prediction output (mean, p99, max: the
 wall time of the feed + sink calls that produced the prediction), the same for every state,
-and resident memory (VmRSS) at the start, every simulated hour and at the end (should be flat).
-Asserts nothing. Run: .venv/bin/python bench/bench_pipeline.py [--hours 6] [--tlog]
+and resident memory (VmRSS) at the start, every simulated hour and at the end: it rises by a
+few MB in the first hour (windows and buffers filling, first-use allocations), then stays
+flat. ``--growth`` names any container in the pipeline, bridge or sinks that kept growing.
+Asserts nothing. Run: .venv/bin/python bench/bench_pipeline.py [--hours 6] [--tlog] [--growth]
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ import gc
 import logging
 import math
 import os
-import statistics
 import sys
 import tempfile
 import time
@@ -57,11 +58,81 @@ def rss_mb() -> float:
     return math.nan
 
 
-def pct(xs: list[float], q: float) -> float:
-    if not xs:
+def rss_trimmed_mb() -> float:
+    """VmRSS after glibc's malloc_trim(0): what is left once freed heap pages go back to the
+    system. RSS growing while this stays flat is allocator fragmentation, not a leak."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        return math.nan
+    return rss_mb()
+
+
+class Samples:
+    """Fixed-capacity float store (numpy, allocated once); ``values()`` -> the filled part."""
+
+    def __init__(self, capacity: int) -> None:
+        import numpy as np
+        self._a = np.full(capacity, np.nan)  # written now: resident before the start figure
+        self.n = 0
+        self.overflow = 0
+
+    def append(self, x: float) -> None:
+        if self.n < len(self._a):
+            self._a[self.n] = x
+            self.n += 1
+        else:
+            self.overflow += 1
+
+    def __len__(self) -> int:
+        return self.n
+
+    def values(self):
+        return self._a[: self.n]
+
+
+def pct(xs, q: float) -> float:
+    if len(xs) == 0:
         return math.nan
     s = sorted(xs)
-    return s[min(len(s) - 1, int(math.ceil(q * len(s))) - 1)]
+    return float(s[min(len(s) - 1, int(math.ceil(q * len(s))) - 1)])
+
+
+def container_sizes(roots: dict, depth: int = 4) -> dict[str, int]:
+    """len() of every list / dict / deque / set reachable through attributes from ``roots``."""
+    out: dict[str, int] = {}
+    seen: set[int] = set()
+
+    def walk(obj, path, d):
+        if id(obj) in seen or d < 0:
+            return
+        seen.add(id(obj))
+        if isinstance(obj, (list, dict, set, frozenset)) or type(obj).__name__ == "deque":
+            out[path] = len(obj)
+            if isinstance(obj, dict):
+                for k, v in list(obj.items())[:50]:
+                    walk(v, f"{path}[{k!r}]", d - 1)
+            return
+        attrs = getattr(obj, "__dict__", None)
+        if attrs is None and hasattr(obj, "__slots__"):
+            attrs = {k: getattr(obj, k, None) for k in obj.__slots__}
+        if not attrs or isinstance(obj, (str, bytes, int, float)):
+            return
+        for k, v in attrs.items():
+            walk(v, f"{path}.{k}", d - 1)
+
+    for name, root in roots.items():
+        walk(root, name, depth)
+    return out
+
+
+def type_counts() -> dict[str, int]:
+    c: dict[str, int] = {}
+    for o in gc.get_objects():
+        n = type(o).__name__
+        c[n] = c.get(n, 0) + 1
+    return c
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,8 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="zigzag20", help="sim-bridge scenario (default zigzag20, repeats)")
     ap.add_argument("--tlog", action="store_true", help="also write the companion's tlog (in + out)")
     ap.add_argument("--rate-hz", type=float, default=10.0, help="MAVLink rates requested (default 10)")
-    ap.add_argument("--tracemalloc", action="store_true",
-                    help="show where memory grew between the first simulated sixth and the end (slow)")
+    ap.add_argument("--growth", action="store_true",
+                    help="name the containers inside the pipeline that grew between the first simulated "
+                         "sixth and the end, and the object types that multiplied")
     a = ap.parse_args(argv)
     if not a.hours > 0:
         ap.error("--hours must be > 0")
@@ -96,16 +168,18 @@ def main(argv: list[str] | None = None) -> int:
                                                    1e6 / a.rate_hz, 0, 0, 0, 0, 0).pack(gcs)
         bridge.feed_mavlink(req)
 
+    t_end = a.hours * 3600.0
+    # latencies in arrays allocated up front: growing lists here would be the bench's own
+    # memory growth (130,000 floats in 6 h), not the companion's
+    n_state_max = int(t_end * cfg.prefilter.rate_hz * 1.2) + 1000
+    lat_state = Samples(n_state_max)
+    lat_pred = Samples(int(t_end * max(cfg.outputs.predict_rate_hz, 0.0) * 1.2) + 1000)
     gc.collect()
     rss0 = rss_mb()
+    rss0_t = rss_trimmed_mb()
     snap0 = None
-    if a.tracemalloc:
-        import tracemalloc
-        tracemalloc.start(8)
-    t_end = a.hours * 3600.0
+    roots = dict(pipe=pipe, bridge=bridge, sinks=sinks, recorder=recorder)
     n_nmea = n_mav = n_pred = n_states = 0
-    lat_pred: list[float] = []
-    lat_state: list[float] = []
     rss_hourly: list[tuple[float, float]] = []
     next_hour = 3600.0
     t_pipe = 0.0
@@ -142,12 +216,12 @@ def main(argv: list[str] | None = None) -> int:
                 if "prediction" in kinds:
                     n_pred += sum(e.kind == "prediction" for e in ev)
                     lat_pred.append(c1 - c0)
-        if a.tracemalloc and snap0 is None and bridge.t_s >= t_end / 6.0:
+        if a.growth and snap0 is None and bridge.t_s >= t_end / 6.0:
             gc.collect()
-            snap0 = tracemalloc.take_snapshot()
+            snap0 = (container_sizes(roots), type_counts())
         if bridge.t_s >= next_hour - 1e-9:
             gc.collect()
-            rss_hourly.append((bridge.t_s / 3600.0, rss_mb()))
+            rss_hourly.append((bridge.t_s / 3600.0, rss_mb(), rss_trimmed_mb()))
             next_hour += 3600.0
         now = clock()
         if now - last_print > 5.0 and sys.stderr.isatty():
@@ -159,10 +233,14 @@ def main(argv: list[str] | None = None) -> int:
     recorder.close()
     gc.collect()
     rss1 = rss_mb()
+    rss1_t = rss_trimmed_mb()
     growth = []
-    if a.tracemalloc and snap0 is not None:
-        snap1 = tracemalloc.take_snapshot()
-        growth = snap1.compare_to(snap0, "traceback")[:8]
+    if a.growth and snap0 is not None:
+        sizes1, types1 = container_sizes(roots), type_counts()
+        growth = [f"{k}: {snap0[0].get(k, 0)} -> {n}" for k, n in sizes1.items() if n > snap0[0].get(k, 0) + 10]
+        growth += [f"objects {k}: {snap0[1].get(k, 0)} -> {n}" for k, n in
+                   sorted(types1.items(), key=lambda kv: snap0[1].get(kv[0], 0) - kv[1])[:6]
+                   if n > snap0[1].get(k, 0) + 100]
     pred_bytes = Path(cfg.outputs.predictions).stat().st_size
     tmp.cleanup()
     if sys.stderr.isatty():
@@ -178,17 +256,18 @@ def main(argv: list[str] | None = None) -> int:
           f"pipeline {t_pipe:.1f} s, simulator + sensors + encoding {wall - t_pipe:.1f} s")
     print(f"  throughput   {n_in / wall:.0f} records/s overall, {n_in / t_pipe:.0f} records/s in the "
           f"companion pipeline")
-    print(f"  latency      input completing a state -> prediction out: mean {statistics.fmean(lat_pred) * ms:.2f} ms, "
-          f"p99 {pct(lat_pred, 0.99) * ms:.2f} ms, max {max(lat_pred) * ms:.2f} ms (n={len(lat_pred)})")
-    print(f"               input completing a state -> state out: mean {statistics.fmean(lat_state) * ms:.3f} ms, "
-          f"p99 {pct(lat_state, 0.99) * ms:.3f} ms (n={len(lat_state)})")
-    hourly = ", ".join(f"{h:.0f} h {r:.1f}" for h, r in rss_hourly)
-    print(f"  memory RSS   start {rss0:.1f} MB, end {rss1:.1f} MB (change {rss1 - rss0:+.1f} MB)"
-          + (f"; hourly: {hourly}" if hourly else ""))
-    for st in growth:
-        print(f"  grew {st.size_diff / 1e3:+9.1f} kB in {st.count_diff:+d} blocks at")
-        for fr in st.traceback.format()[-6:]:
-            print("      " + fr)
+    lp, ls = lat_pred.values(), lat_state.values()
+    print(f"  latency      input completing a state -> prediction out: mean {float(lp.mean()) * ms:.2f} ms, "
+          f"p99 {pct(lp, 0.99) * ms:.2f} ms, max {float(lp.max()) * ms:.2f} ms (n={len(lp)})")
+    print(f"               input completing a state -> state out: mean {float(ls.mean()) * ms:.3f} ms, "
+          f"p99 {pct(ls, 0.99) * ms:.3f} ms (n={len(ls)})")
+    hourly = ", ".join(f"{h:.0f} h {r:.1f}/{rt:.1f}" for h, r, rt in rss_hourly)
+    print(f"  memory RSS   start {rss0:.1f} MB, end {rss1:.1f} MB (change {rss1 - rss0:+.1f} MB); after "
+          f"malloc_trim: start {rss0_t:.1f}, end {rss1_t:.1f} MB (change {rss1_t - rss0_t:+.1f} MB)")
+    if hourly:
+        print(f"               hourly RSS / after trim (MB): {hourly}")
+    for g in growth:
+        print(f"  grew         {g}")
     return 0
 
 

@@ -46,12 +46,15 @@ class CurrentEstimate:
     mode: str               # "doppler" | "observer" | "sensor" | "none"
     sway_mps: float = NAN   # observer's sway estimate (no-Doppler mode), else nan
     surge_mps: float = NAN  # observer's surge estimate (no log at all), else nan
+    sway_gps_mps: float = NAN  # observer mode: GPS ground velocity minus the current, body y
 
     @staticmethod
     def from_ne(t_s: float, vn: float, ve: float, valid: bool, mode: str,
-                sway_mps: float = NAN, surge_mps: float = NAN) -> "CurrentEstimate":
+                sway_mps: float = NAN, surge_mps: float = NAN,
+                sway_gps_mps: float = NAN) -> "CurrentEstimate":
         return CurrentEstimate(t_s, vn, ve, math.degrees(math.atan2(ve, vn)) % 360.0,
-                               mps_to_kn(math.hypot(vn, ve)), valid, mode, sway_mps, surge_mps)
+                               mps_to_kn(math.hypot(vn, ve)), valid, mode, sway_mps, surge_mps,
+                               sway_gps_mps)
 
 
 NO_CURRENT = CurrentEstimate(NAN, 0.0, 0.0, NAN, NAN, False, "none")

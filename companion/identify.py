@@ -8,7 +8,8 @@ Lateral models (DESIGN.md sec. 4), prime-I non-dimensional states ``x' = (v/U, p
 - ``yaw``: r (Nomoto 1st order), ``sway_yaw``: v, r, ``sway_roll_yaw``: v, p, r with phi as a
   regressor (roll-angle integration is known a priori and not estimated).
 - Each output is its own MISO ELS estimator with its own P (thesis III.B.6), regressor
-  ``[states', delta_R, 1, eps[k-1..k-nc]]`` at k-1; the bias term ``1`` per output is switchable.
+  ``[states', delta_R, terms', 1, eps[k-1..k-nc]]`` at k-1; the bias term ``1`` per output is
+  switchable.
 
 Speed-dependent sample interval: this module uses the **delta-operator regression** the thesis
 recommended but did not build (sec. IV.B.3, DESIGN.md sec. 3) rather than the eq. 4.13
@@ -18,6 +19,15 @@ not depend on speed or on the sample interval (irregular intervals are handled t
 thesis' discrete parameters at the service speed follow as ``F = I + tau0 A'``, ``G = tau0 B'``,
 ``e0 = tau0 e0'`` with ``tau0 = h U0 / L``; at another speed this is exactly eq. 4.13
 (``F(U) = I + (U/U0)(F - I)``). Those F/G/e0 are what ``params_row`` reports.
+
+Integrated regression (``diff_window_s``, default 4 s): the one-step delta form differentiates
+the measured rates, and sensor noise on x'[k-1] then sits in both the output and the regressor
+(an errors-in-variables bias of order sigma^2 / (tau var x'), ~65 % on the yaw damping with a
+0.5 deg/min gyro, tests/test_identify_linear.py). Summing the same one-step equations over m
+steps, ``x'[k] - x'[k-m] = sum_j tau_j theta . phi_j``, keeps the parameters (it is exact for
+the same model) but weights a state's noise by 1/(m tau) in the output and 1/m in the regressor,
+so the bias shrinks about m-fold. Bench: with sensor noise (no pre-filter) the 120 s median goes
+from 0.24 L to 0.05 L; with perfect sensors it costs 0.029 -> 0.031 L.
 
 Surge (table 4.4, dimensional): ``constant`` (u[k+1] = u[k]) or ``nonlinear`` (eq. 2.6)
 ``u[k+1] = f1 u + f2 |u|u + f3 v r + f4 r^2 + g1 delta^2 + g2 |n|n + e0_u``, estimated in the same
@@ -47,11 +57,14 @@ dominated by sensor noise on differenced rates. Every ``usable_check_s`` the cur
 run open loop over the last ``usable_window_s`` of recorded inputs (rudder, speed, and for
 surge the recorded v, r, n) from the recorded start state, the way the predictor uses it
 (eq. 4.18-4.19), and each output's RMS error is divided by that of persistence (the start state
-held, which is what CTRV does for the rates). Outputs that moved less than
-``usable_min_change`` (prime-I) are not judged. Skill (the mean ratio) below
-``usable_set_skill`` on two consecutive checks sets the latch; above ``usable_clear_skill`` on
-two consecutive checks, a divergence reset, or non-finite parameters clear it. Sensor noise
-adds to both errors alike and does not accumulate, so the check holds with noisy data. A model
+held, which is what CTRV does for the rates); the skill aggregates the path outputs v, r, u in
+prime-I units (``skill["all"]``; roll is reported, not judged: wave-driven roll is beyond a
+steering model), and a window that moved less than ``usable_min_change`` is not judged.
+Skill below ``usable_set_skill`` on two consecutive checks sets the latch; above
+``usable_clear_skill`` (worse than persistence, where the CTRV fall-back is the better
+predictor) on two consecutive checks, a divergence reset, or non-finite parameters clear it.
+Sensor noise adds to both errors alike and does not accumulate, so the check holds with noisy
+data. A model
 with a fast unstable mode about the present state (real part above ``usable_max_growth_1ps``)
 is not usable while it lasts.
 
@@ -111,8 +124,13 @@ SURGE_EXTRA = ("vv", "un")
 
 @dataclass
 class IdentConfig:
-    """Identification settings. Defaults: thesis tables 5.1-5.3 (vpr ELS, nc 5, lambda 0.99,
-    directional forgetting, auto reset at cond > 0.5e6 with P + 10 I, P0 = 5000 I)."""
+    """Identification settings. Estimator defaults: thesis tables 5.1-5.3 (vpr ELS, nc 5,
+    lambda 0.99, directional forgetting, auto reset at cond > 0.5e6 with P + 10 I, P0 = 5000 I).
+    Model defaults go beyond the thesis, each measured over the whole bench/accuracy.py suite
+    (module docstring): nonlinear surge (eq. 2.6) with v^2 and u|n|, the nonlinear steering
+    terms, the regression integrated over 4 s (5 s surge). The thesis' own linear one-step
+    model is ``lateral_terms=(), surge_terms=(), diff_window_s=0, surge_diff_window_s=0``
+    (and ``surge="constant"`` for its first verification cases)."""
 
     model: str = "sway_roll_yaw"     # yaw | sway_yaw | sway_roll_yaw
     surge: str = "nonlinear"         # constant | nonlinear (table 4.4 case 1 / 2)
@@ -145,11 +163,13 @@ class IdentConfig:
     # nonlinear steering terms (LATERAL_TERMS), thesis ch. VI; () = the thesis' linear model
     lateral_terms: tuple[str, ...] = ("|v|v", "|r|r", "|v|r", "|r|v", "phi_U2")
     surge_terms: tuple[str, ...] = ("vv", "un")   # extra surge terms (SURGE_EXTRA); () = eq. 2.6
+    diff_window_s: float = 4.0       # lateral regression integrated over this window (0 = one-step delta form)
+    surge_diff_window_s: float = 5.0  # surge regression likewise
     usable_window_s: float = 30.0    # simulation-skill window (usability)
     usable_check_s: float = 10.0     # ... run every this many seconds
     usable_set_skill: float = 0.5    # model / persistence RMS error below this (twice) sets usable
-    usable_clear_skill: float = 1.5  # ... above this (twice) clears it
-    usable_min_change: float = 0.005  # prime-I RMS change an output needs to be judged
+    usable_clear_skill: float = 1.0  # ... above this (twice: worse than persistence) clears it
+    usable_min_change: float = 0.01  # prime-I RMS change (all outputs) a window needs to be judged
     usable_max_growth_1ps: float = 0.01   # a mode growing faster than this is not usable
 
     def __post_init__(self) -> None:
@@ -167,6 +187,17 @@ class IdentConfig:
             raise ValueError("identify.surge must be 'constant' or 'nonlinear'")
         if self.length_m <= 0 or self.u0_mps <= 0 or self.h_s <= 0:
             raise ValueError("identify.length_m, u0_mps and h_s must be positive")
+        if not (self.diff_window_s >= 0 and self.surge_diff_window_s >= 0):
+            raise ValueError("identify.diff_window_s and surge_diff_window_s must be >= 0")
+
+    @property
+    def diff_steps(self) -> int:
+        """Steps m of the integrated lateral regression (1 = the one-step delta form)."""
+        return max(1, int(round(self.diff_window_s / self.h_s)))
+
+    @property
+    def surge_diff_steps(self) -> int:
+        return max(1, int(round(self.surge_diff_window_s / self.h_s)))
 
     def lateral_els(self) -> ElsConfig:
         return ElsConfig(lam=self.lam, nc=self.nc, p0=self.p0, forgetting=self.forgetting,
@@ -308,7 +339,7 @@ class IdentifiedModel:
 
     ``A_p`` (n_out x n_states), ``B_p``, ``e0_p``: prime-I continuous-rate parameters (delta form);
     ``C``/``eps``: ELS noise coefficients and latest posterior residuals per output;
-    ``A``/``B``: dimensional continuous matrices (logm, eq. 4.10) in state order ``states``;
+    ``A``/``B``: dimensional continuous matrices (matrix log, eq. 4.10) in state order ``states``;
     ``eig``: their eigenvalues (1/s); biases in rad (measured = true + bias);
     ``terms``/``N_p``: nonlinear steering terms and their prime-I rate coefficients
     (n_out x n_terms); ``surge_terms``: extra surge regressors; ``skill``: per-output open-loop
@@ -437,8 +468,9 @@ class IdentifiedModel:
             row[f"trace_{k}"] = float(v)
         for k, v in self.conds.items():
             row[f"cond_{k}"] = float(v)
-        for k, v in self.skill.items():
-            row[f"skill_{k}"] = float(v)
+        # fixed columns (the params CSV takes its header from the first row)
+        for k in list(self.outputs) + (["u"] if self.surge_kind == "nonlinear" else []) + ["all"]:
+            row[f"skill_{k}"] = float(self.skill.get(k, math.nan))
         return row
 
 
@@ -477,6 +509,47 @@ _SURGE_EXTRA_SCALE = {"vv": lambda U0, nr: 1.0 / U0 ** 2, "un": lambda U0, nr: 1
 
 # ---- the identifier ------------------------------------------------------------------------
 
+class _Window:
+    """Running sums of the integrated regression over the last ``m`` steps: ``add`` one step's
+    tau-weighted regressor ``wx``, its weight ``wt`` (tau) and output change ``dy``; returns
+    (sum wx / sum wt, sum dy / sum wt) once m steps are in, else (None, None). Sums are updated
+    incrementally and recomputed exactly every 1000 steps (rounding drift)."""
+
+    def __init__(self, m: int) -> None:
+        self.m = m
+        self.steps: deque = deque()
+        self.n = 0
+        self.sx = self.sy = None
+        self.st = 0.0
+
+    def clear(self) -> None:
+        self.steps.clear()
+        self.sx = self.sy = None
+        self.st = 0.0
+
+    def add(self, wx: np.ndarray, wt: float, dy: np.ndarray):
+        st = self.steps
+        if self.sx is None:
+            self.sx, self.sy, self.st = np.zeros_like(wx), np.zeros_like(dy), 0.0
+        st.append((wx, wt, dy))
+        self.sx += wx
+        self.st += wt
+        self.sy += dy
+        if len(st) > self.m:
+            ox, ot, oy = st.popleft()
+            self.sx -= ox
+            self.st -= ot
+            self.sy -= oy
+        self.n += 1
+        if self.n % 1000 == 0:
+            self.sx = sum(a[0] for a in st)
+            self.st = sum(a[1] for a in st)
+            self.sy = sum(a[2] for a in st)
+        if len(st) < self.m:
+            return None, None
+        return self.sx / self.st, self.sy / self.st
+
+
 class Identifier:
     """Feeds ShipStates to one MISO ELS per lateral output plus the surge estimator."""
 
@@ -506,6 +579,7 @@ class Identifier:
         self._need_surge = ("v_mps", "delta_sq_rad2", "n_abs_n_rpm2") if self.surge_est is not None else ()
         self._prev: tuple | None = None
         self._x = np.zeros(ns + 2 + nt)
+        self._out_idx = [self.states.index(o) for o in self.outputs]
         self.t_s = math.nan
         self.n_states = 0
         self.n_invalid = 0
@@ -516,6 +590,8 @@ class Identifier:
         self._converged_since = math.nan
         # usability: recent regression records for the simulation-skill check
         self._buf: deque = deque()
+        self._lw = _Window(cfg.diff_steps)          # integrated-regression windows
+        self._sw = _Window(cfg.surge_diff_steps)
         self._next_check = -math.inf
         self._skill: dict[str, float] = {}
         self._n_good = self._n_bad = 0
@@ -525,6 +601,11 @@ class Identifier:
         self._cache: tuple[int, IdentifiedModel] | None = None
 
     # -- data ------------------------------------------------------------------------------
+    def _clear_windows(self) -> None:
+        self._buf.clear()
+        self._lw.clear()
+        self._sw.clear()
+
     def update(self, state: ShipState) -> bool:
         """One state at the estimator rate. Returns True when the estimators were updated."""
         self.n_states += 1
@@ -534,7 +615,7 @@ class Identifier:
                 or not math.isfinite(state.t_s):
             self.n_invalid += 1
             self._prev = None        # never regress across a hole
-            self._buf.clear()
+            self._clear_windows()
             return False
         u, r = state.u_mps, state.r_radps
         v = state.v_mps if "v_mps" in self._need else 0.0
@@ -542,7 +623,7 @@ class Identifier:
         if U < cfg.min_speed_mps:
             self.n_invalid += 1
             self._prev = None
-            self._buf.clear()
+            self._clear_windows()
             return False
         L = cfg.length_m
         xs = {"v": v / U, "r": r * L / U}
@@ -568,7 +649,7 @@ class Identifier:
         dt = state.t_s - prev[0]
         if not (0.0 < dt <= cfg.max_gap_factor * cfg.h_s):
             self.n_gaps += 1
-            self._buf.clear()
+            self._clear_windows()
             return False
         tau = dt * 0.5 * (U + prev[1]) / L
         ns, nt = len(self.states), len(self.terms)
@@ -577,17 +658,33 @@ class Identifier:
         x[ns] = prev[3] if cfg.input_hold == "zoh" else 0.5 * (prev[3] + state.delta_rad)
         x[ns + 1: ns + 1 + nt] = prev[9]
         x[ns + 1 + nt] = 1.0
-        for i, o in enumerate(self.outputs):
-            j = self.states.index(o)
-            y = (x_now[j] - prev[2][j]) / tau
-            est = self.est[i]
-            est.update(x[: est.n_base], y)
+        dx = [x_now[j] - prev[2][j] for j in self._out_idx]
+        if cfg.diff_steps > 1:
+            # Integrated form over the last m steps: x'[k] - x'[k-m] = sum tau_j (theta . phi_j),
+            # so y = sum dx / sum tau against the tau-weighted mean regressor: the same parameters
+            # as the one-step delta form (exact for it), but sensor noise on a state enters y with
+            # weight 1/(m tau) and the regressor with 1/m, so the errors-in-variables bias of
+            # differencing noisy rates shrinks about m-fold (thesis sec. V.H: noisy rates).
+            xr, ys = self._lw.add(tau * x, tau, np.array(dx))
+        else:
+            xr, ys = x, [d / tau for d in dx]
+        if xr is not None:
+            for i, est in enumerate(self.est):
+                est.update(xr[: est.n_base], ys[i])
         srec = None
         if surge_ok and math.isfinite(prev[5]):
             s = surge_regressor(prev[4], prev[5], prev[6], prev[7], prev[8], cfg.u0_mps, L,
                                 cfg.n_ref_rpm, cfg.surge_terms)
-            self.surge_est.update(s, (u - prev[4]) / dt * L / cfg.u0_mps ** 2)
+            ka = L / cfg.u0_mps ** 2
+            if cfg.surge_diff_steps > 1:
+                sr, sy = self._sw.add(dt * s, dt, np.array([u - prev[4]]))
+                if sr is not None:
+                    self.surge_est.update(sr, float(sy[0]) * ka)
+            else:
+                self.surge_est.update(s, (u - prev[4]) / dt * ka)
             srec = (prev[5], prev[6], prev[7], prev[8], dt, prev[4], u)
+        else:
+            self._sw.clear()
         self.n_updates += 1
         buf = self._buf
         buf.append((state.t_s, prev[2], x_now, float(x[ns]), tau, prev[1], srec))
@@ -697,16 +794,23 @@ class Identifier:
             err.append(eu)
             pers.append(pu)
             names.append("u")
-        floor = n * cfg.usable_min_change ** 2
         skill = {}
         for name, e, p_ in zip(names, err, pers):
             # a simulation that blew up (inf / nan error) is judged as bad as it gets
-            skill[name] = (math.sqrt(e / p_) if math.isfinite(e) else math.inf) if p_ > floor else math.nan
+            skill[name] = (math.sqrt(e / p_) if math.isfinite(e) else math.inf) if p_ > 0 else math.nan
+        # Aggregate over the path outputs v', r', u/U0 in prime-I units (similar scales): the
+        # outputs that moved most dominate, so small sway wobbles cannot swing it. Roll rate is
+        # reported but not judged: wave-driven roll is beyond any steering model, and the path,
+        # which the fall-back replaces, does not depend on it. A window whose aggregate change
+        # is below usable_min_change (straight running, or sensor noise alone) is not judged.
+        path = [i for i, name in enumerate(names) if name != "p"]
+        E, P = sum(err[i] for i in path), sum(pers[i] for i in path)
+        tot = math.sqrt(E / P) if (math.isfinite(E) and P > 0) else math.inf
+        skill["all"] = tot
         self._skill = skill
-        judged = [v for v in skill.values() if not math.isnan(v)]
-        if not judged:
+        if not P > n * cfg.usable_min_change ** 2:
             return
-        sk = sum(min(v, 10.0) for v in judged) / len(judged) if all(map(math.isfinite, judged)) else math.inf
+        sk = tot
         if sk < cfg.usable_set_skill:
             self._n_good, self._n_bad = self._n_good + 1, 0
         elif sk > cfg.usable_clear_skill:

@@ -15,6 +15,14 @@ Sway and the cross-heading current are told apart by the model (sway follows the
 current does not) and by heading changes (a current is fixed in NED, sway turns with the ship);
 along-heading current without any log is observable only through heading changes. The
 estimate is flagged valid once the current's standard deviation is below ``valid_std_mps``.
+
+Tuning: the current is a slow random walk (0.0005 m/s/sqrt(s), 0.03 m/s per hour: tidal
+streams turn over hours) and the model's sway step is trusted less than the GPS (0.015
+m/s/sqrt(s)). The identifier learns its sway equation from this observer's sway, which runs on
+the identifier's own model: with the former 0.002 / 0.005 the loop let the cross-heading
+ambiguity drift into the current (0.16 m/s sway, 9 deg set errors on the nonlinear ship,
+tests/test_current.py); now the sway takes it (< 0.015 m/s). ``sway_gps_mps`` is the sway the
+GPS sees once the estimated current is removed (model free), for diagnostics.
 """
 
 from __future__ import annotations
@@ -113,6 +121,10 @@ class CurrentObserver:
         P = IKH @ P @ IKH.T + K @ np.diag(r) @ K.T  # Joseph form: stays symmetric PD
         self.x, self.P = x, P
         std = math.sqrt(max(P[2, 2], P[3, 3]))
+        # the sway the GPS sees once the (slowly varying) current is removed: eq. 4.14 read for
+        # the body-y water speed; independent of the model's sway equation
+        v_gps = (-(s.vn_mps - x[2]) * sp + (s.ve_mps - x[3]) * cp) / cphi
         self.estimate = CurrentEstimate.from_ne(s.t_s, float(x[2]), float(x[3]), std < c.valid_std_mps,
-                                                "observer", sway_mps=float(x[1]), surge_mps=float(x[0]))
+                                                "observer", sway_mps=float(x[1]), surge_mps=float(x[0]),
+                                                sway_gps_mps=float(v_gps))
         return self.estimate

@@ -17,7 +17,16 @@ present state with the present orders held:
   first-order servo lag of ``rudder_servo_tc_s`` inside the rate limit. The thesis' worst
   predictions came just after a helm order (sec. V.G.2) because the rudder was frozen where it
   was. Shaft speed likewise moves toward ``n_order_rpm`` with a first-order lag;
-- the maximum port and starboard roll over the horizon and the end heading are recorded.
+- the maximum port and starboard roll over the horizon and the end heading are recorded;
+- prime-I models (``prime_I``, the identifier's snapshot): the surge step runs first and the
+  new prime state is converted back at the new speed (``prime_speed_update``): the regression
+  estimated x' = (v/U, pL/U, rL/U), so a held r' is a held turning radius L/r' while the ship
+  slows in a turn (converting at the old speed inflated v and r by U[k]/U[k+1] every step;
+  bench: 5.7 -> 5.3 m median at 120 s);
+- the published roll is the true roll: the model runs in the roll sensor's frame (its bias
+  terms absorb a sensor offset), so the identified roll bias (sec. V.E.2) is removed from the
+  track and the max-roll figures (``correct_roll_bias``; bench "biases": 2.0 -> 0.5 deg);
+- without a valid thrust input n|n| the surge is held (eq. 2.6 without it would stop the ship).
 
 Baselines, selectable and used as the fall-back while the model is not usable (DESIGN.md 7b):
 ``dr`` (dead reckoning on the instantaneous ground velocity vector, what chart plotters draw) and

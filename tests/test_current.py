@@ -138,3 +138,30 @@ def test_no_doppler_observer_recovers_current_and_sway(log):
     assert max(sway_err) < 0.1
     # sway is large here (20 deg zig-zag), so v = 0 would not pass
     assert max(abs(s.v_mps) for s in states) > 1.0
+
+
+def test_no_doppler_observer_with_the_identified_model_on_the_nonlinear_ship():
+    """The bench's no-Doppler loop: the identifier learns sway from the observer, which runs on
+    the identifier's model (nonlinear ship, thesis excitation). With the current a slow random
+    walk (0.03 m/s per hour) and the model trusted less than the GPS, the cross-heading
+    ambiguity stays with the sway, not the current: sway within 0.03 m/s and current within
+    1 deg / 0.03 kn after 300 s (the former tuning, current 0.002 and model 0.005 m/s/sqrt(s),
+    let the loop drift to 0.16 m/s and 9 deg)."""
+    from companion.identify import IdentConfig, Identifier
+    est = CurrentEstimator(observer=CurrentObserver())
+    ident = Identifier(IdentConfig())
+    model = None
+    sway, cur = [], []
+    for k, s in enumerate(_states()):
+        s2 = dataclasses.replace(s, valid=s.valid - {"v_mps"})
+        e = est.update(s2, model)
+        if math.isfinite(e.sway_mps):
+            ident.update(dataclasses.replace(s2, v_mps=e.sway_mps, valid=s2.valid | {"v_mps"}))
+        if k % 5 == 0:
+            model = ident.snapshot()
+        if s.t_s > 300.0:
+            sway.append(abs(e.sway_mps - s.v_mps))
+            cur.append(_err(e))
+    assert model.usable and est.estimate.mode == "observer"
+    assert max(sway) < 0.03
+    assert max(a for a, _ in cur) < 1.0 and max(b for _, b in cur) < 0.03

@@ -34,7 +34,7 @@ ROLL_OMEGA = abs(EIG_TRUE[np.argmax(np.abs(EIG_TRUE.imag))])     # |lambda| of t
 VALID = frozenset({"u_mps", "v_mps", "p_radps", "r_radps", "phi_rad", "delta_rad"})
 # The thesis' verification build-up (ch. V.A) identifies the thesis' linear model; the default
 # model adds nonlinear steering terms (companion.identify, thesis ch. VI), tested separately.
-THESIS = dict(lateral_terms=(), surge="constant")
+THESIS = dict(lateral_terms=(), surge="constant", diff_window_s=0.0)
 
 
 def eig_error(est: np.ndarray, true: np.ndarray) -> float:
@@ -215,3 +215,130 @@ def test_snapshot_protocol_and_warm_start():
     bad = dataclasses.replace(states[10], valid=frozenset())
     n = ident.n_invalid
     assert ident.update(bad) is False and ident.n_invalid == n + 1
+
+
+# ---- the default model (nonlinear terms, integrated regression) and the fast logarithm ------
+
+def test_default_model_on_the_linear_ship():
+    """The nonlinear steering terms have true coefficients 0 here: the default model must still
+    find the true linear dynamics, and its terms must contribute little over the data."""
+    ident, _, errs = run(linear_states(), IdentConfig(), EIG_TRUE)
+    m = ident.snapshot()
+    from companion.identify import LATERAL_TERMS
+    lin = non = 0.0
+    for s in linear_states()[1500::25]:
+        U = math.hypot(s.u_mps, s.v_mps)
+        x = np.array([s.v_mps / U, s.p_radps * L / U, s.r_radps * L / U, s.phi_rad])
+        t = np.array([LATERAL_TERMS[n](x[0], x[1], x[2], x[3], (U0 / U) ** 2) for n in m.terms])
+        lin = max(lin, float(np.abs(m.A_p @ x).max()))
+        non = max(non, float(np.abs(m.N_p @ t).max()))
+    print(f"\ndefault model on the linear ship: final eig error {errs[-1]:.4f}; terms' largest rate "
+          f"{non:.2e} vs linear part {lin:.2e}; terms {m.terms}")
+    assert errs[-1] < 0.05
+    assert non < 0.05 * lin
+    assert m.usable
+
+
+def _logm_reference(F, G, E, tau):
+    from scipy.linalg import logm
+    n = F.shape[0]
+    M = np.eye(n + 2)
+    M[:n, :n], M[:n, n], M[:n, n + 1] = F, G, E
+    Lm = np.real(logm(M)) / tau
+    return Lm[:n, :n], Lm[:n, n], Lm[:n, n + 1]
+
+
+def test_eigen_logarithm_equals_scipy_logm():
+    """Eq. 4.10 through eig(F) (companion.identify.continuous_from_discrete) against scipy's
+    logm of the augmented [[F G E], [0 1 0], [0 0 1]]: the true linear ship discretised, the
+    identified model, and a defective F (falls back to logm)."""
+    from companion.identify import continuous_from_discrete
+    tau = 0.2 * U0 / L
+    M = np.zeros((6, 6))
+    M[:4, :4] = A_TRUE * (L / U0)          # prime time: d/dt' = (L/U) d/dt
+    M[:4, 4] = B_TRUE * (L / U0)
+    M[:4, 5] = [1e-3, -2e-4, 5e-4, 0.0]
+    Md = expm(M * tau)
+    cases = [(Md[:4, :4], Md[:4, 4], Md[:4, 5])]
+    m = Identifier(IdentConfig(**THESIS))
+    for s in linear_states()[:1500]:
+        m.update(s)
+    from companion.identify import augmented_F
+    A_p, B_p, e0_p, *_ = m._lateral_params()
+    F = augmented_F(A_p, m.outputs, m.states, tau, "trapezoid")
+    cases.append((F, np.r_[tau * B_p, 0.0], np.r_[tau * e0_p, 0.0]))
+    J = np.array([[0.99, 1.0, 0, 0], [0, 0.99, 0, 0], [0, 0, 0.95, 0.01], [0, 0, -0.01, 0.95]])
+    cases.append((J, np.array([0.1, 0.2, 0.0, 0.1]), np.array([0.0, 0.01, 0.0, 0.0])))
+    for F, G, E in cases:
+        got = continuous_from_discrete(F, G, E, tau)
+        ref = _logm_reference(F, G, E, tau)
+        for a, b in zip(got, ref):
+            np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-9 * max(1.0, np.abs(b).max()))
+    # and the first case is the true continuous model
+    got = continuous_from_discrete(*cases[0], tau)
+    np.testing.assert_allclose(got[0], M[:4, :4], atol=1e-9)
+    np.testing.assert_allclose(got[1], M[:4, 4], atol=1e-9)
+
+
+def _euler_prime_data(noise_r=0.0, seed=0, n=6000):
+    """States of a known prime-I delta-form model x' += tau (A' x' + B' d + e0' + N' t(x'))
+    (the identifier's own model structure, mean rudder over the step) at U = 7 m/s, under
+    random rudder steps; measurement noise on r (rad/s) optional."""
+    from companion.identify import LATERAL_TERMS
+    rng = np.random.default_rng(seed)
+    S = prime_scale(("v", "p", "r", "phi"), U0, L)
+    Ap = (L / U0) * (A_TRUE * (1 / S)[None, :]) * S[:, None]
+    Bp = (L / U0) * B_TRUE * S
+    terms = ("|v|v", "|r|r", "|v|r", "|r|v", "phi_U2")
+    Np = np.array([[-2.0, 0.3, 0.5, -0.8, 0.0], [0.05, -0.02, 0.01, 0.03, 0.0], [0.4, -0.6, -0.9, 0.2, 0.0]])
+    e0 = np.array([1e-3, -2e-4, 3e-4])
+    tau = 0.2 * U0 / L
+    d = np.repeat(np.radians(rng.uniform(-20, 20, n // 50 + 1)), 50)[: n + 1]
+    x = np.zeros(4)
+    out = []
+    for k in range(n):
+        s = ShipState(t_s=0.2 * k, u_mps=math.sqrt(U0 ** 2 - (x[0] * U0) ** 2), v_mps=x[0] * U0,
+                      p_radps=x[1] * U0 / L, r_radps=x[2] * U0 / L + noise_r * rng.normal(),
+                      phi_rad=x[3], delta_rad=d[k], valid=VALID)
+        out.append(s)
+        t = np.array([LATERAL_TERMS[nm](x[0], x[1], x[2], x[3], 1.0) for nm in terms])
+        rate = Ap[:3] @ x + Bp[:3] * 0.5 * (d[k] + d[k + 1]) + e0 + Np @ t
+        phi1 = x[3] + tau * x[1]
+        x[:3] += tau * rate
+        x[3] = phi1
+    return out, Ap[:3], Bp[:3], e0, Np, terms
+
+
+@pytest.mark.parametrize("window_s", [0.0, 4.0])
+def test_terms_and_integrated_regression_recover_a_known_model(window_s):
+    """Noise free, the identified A', B', e0' and the nonlinear N' equal the generating ones for
+    the one-step delta form and for the regression integrated over 4 s alike (the integrated
+    form is exact for the same model)."""
+    states, Ap, Bp, e0, Np, terms = _euler_prime_data()
+    # lam = 1 and a large P0: plain least squares (P0 acts as a ridge of 1/P0, and the term
+    # columns carry little energy: |v|v ~ 0.006 here)
+    ident = Identifier(IdentConfig(nc=0, lam=1.0, p0=1e8, reset_cond=0.0, lateral_terms=terms,
+                                   surge="constant", diff_window_s=window_s))
+    for s in states:
+        ident.update(s)
+    A, B, E, _, _, N = ident._lateral_params()
+    np.testing.assert_allclose(A, Ap, atol=1e-5 * np.abs(Ap).max())
+    np.testing.assert_allclose(B, Bp, atol=1e-5 * np.abs(Bp).max())
+    np.testing.assert_allclose(E, e0, atol=1e-6)
+    np.testing.assert_allclose(N[:, :4], Np[:, :4], atol=1e-3 * np.abs(Np).max())
+
+
+def test_integrated_regression_resists_rate_noise():
+    """Gyro noise on r (0.5 deg/min, thesis table E.1 class) biases the one-step delta form
+    (differenced noise correlates with the regressor); integrated over 4 s the bias shrinks."""
+    states, Ap, Bp, *_ = _euler_prime_data(noise_r=math.radians(0.5 / 60.0), seed=3)
+    err = {}
+    for w in (0.0, 4.0):
+        ident = Identifier(IdentConfig(nc=0, lam=1.0, p0=1e6, reset_cond=0.0, surge="constant",
+                                       diff_window_s=w))
+        for s in states:
+            ident.update(s)
+        A, B, *_ = ident._lateral_params()
+        err[w] = abs(A[2, 2] - Ap[2, 2]) / abs(Ap[2, 2])
+    print(f"\nr-row damping error with gyro noise: one-step {err[0.0]:.3f}, 4 s integrated {err[4.0]:.4f}")
+    assert err[4.0] < 0.02 and err[0.0] > 5 * err[4.0]

@@ -258,3 +258,62 @@ def test_fast_path_equals_identified_model_step():
         b = fast(*args, False)
         assert a == pytest.approx(b, rel=1e-9, abs=1e-12)
     assert fast(*args, True) == m.lateral_step(*args, True)
+
+
+def _prime_model(surge_e0=0.0, bias_roll=math.nan):
+    """An identified-model snapshot (companion.identify.IdentifiedModel) with every lateral
+    rate zero (the prime-I state x' = (v/U, pL/U, rL/U, phi) is held) and a surge equation of
+    constant acceleration ``surge_e0`` (scaled units: du/dt = e0 U0^2 / L)."""
+    import dataclasses
+    from companion.identify import IdentConfig, Identifier
+
+    ident = Identifier(IdentConfig())
+    m = ident.snapshot()
+    sa = np.zeros(len(m.surge_a))
+    sa[-1] = surge_e0
+    return dataclasses.replace(m, A_p=np.zeros_like(m.A_p), B_p=np.zeros_like(m.B_p),
+                               e0_p=np.zeros_like(m.e0_p), N_p=np.zeros_like(m.N_p),
+                               C=np.zeros_like(m.C), surge_a=sa, usable=True,
+                               bias_roll_rad=bias_roll)
+
+
+@pytest.mark.parametrize("prime_update", [True, False])
+def test_held_prime_state_keeps_the_turning_circle_while_slowing(prime_update):
+    """A prime-I model holding r' = rL/U sails a circle of radius L/r' whatever its speed does
+    (the nondimensional turn is the speed-independent one). Converting back at the speed of the
+    *new* step keeps it; converting at the old speed (prime_speed_update=False) spirals in."""
+    m = _prime_model(surge_e0=-0.15)                # du/dt = -0.042 m/s^2: 7 -> 4.5 m/s in 60 s
+    r0 = math.radians(0.5)
+    s = _state(r_radps=r0, n_abs_n_rpm2=4900.0)
+    p = Predictor(PredictConfig(horizon_s=60.0, roll_kinematics=False,
+                                prime_speed_update=prime_update)).predict(s, m)
+    R = 7.0 / r0                                    # L / r' = U / r
+    dist = [math.hypot(n, e - R) for n, e in p.ne_m]   # centre R to starboard of a north heading
+    worst = max(abs(d - R) for d in dist)
+    if prime_update:
+        assert worst < 1e-4 * R, worst
+    else:
+        assert worst > 0.005 * R, worst
+
+
+def test_published_roll_has_the_identified_roll_bias_removed():
+    """The model runs in the roll sensor's frame; the published roll is the true one."""
+    s = _state(phi_rad=math.radians(-3.0), p_radps=math.radians(0.2), n_abs_n_rpm2=4900.0)
+    a = Predictor().predict(s, _prime_model())
+    b = Predictor().predict(s, _prime_model(bias_roll=math.radians(-2.0)))
+    for pa, pb in zip(a.path, b.path):
+        assert pb[4] == pytest.approx(pa[4] + 2.0, abs=1e-9)
+    assert b.max_roll_port_deg == pytest.approx(a.max_roll_port_deg - 2.0, abs=1e-9)
+    c = Predictor(PredictConfig(correct_roll_bias=False)).predict(s, _prime_model(bias_roll=0.1))
+    assert c.path[-1][4] == pytest.approx(a.path[-1][4], abs=1e-12)
+
+
+def test_without_shaft_data_the_surge_is_held():
+    """eq. 2.6 without its thrust input would stop the ship: with no valid n|n| the predictor
+    holds the surge; with it, the (here decelerating) surge equation runs."""
+    m = _prime_model(surge_e0=-0.01)
+    held = Predictor().predict(_state(), m)
+    assert held.ne_m[-1][0] == pytest.approx(7.0 * 120.0, abs=1e-6)
+    run = Predictor().predict(_state(n_abs_n_rpm2=4900.0), m)
+    a = -0.01 * 7.0 ** 2 / 175.0
+    assert run.ne_m[-1][0] == pytest.approx(7.0 * 120.0 + 0.5 * a * 120.0 ** 2, rel=1e-3)
