@@ -40,18 +40,11 @@ COMPANION_CASES = {
     "replay missing log": ["replay", "{tmp}/missing.tlog"],
     "replay model file not JSON": ["replay", "--model-file", "{tmp}/bad.json", "{tmp}/x.tlog"],
     "report missing files": ["report", "{tmp}/missing.jsonl", "--held", "{tmp}/h.csv", "--truth", "{tmp}/t.csv"],
-}
-
-COMPANION_KNOWN_BUGS = {
-    # cli.py main() catches FileNotFoundError/IsADirectoryError/PermissionError only:
-    # FileExistsError from Sinks' mkdir (a path component is a file) escapes as a traceback.
-    "replay predictions under a file": (["replay", "--predictions", "{tmp}/afile/p.jsonl", "{tmp}/x.tlog"],
-                                        "cli.py main(): catch OSError (FileExistsError, NotADirectoryError)"),
-    # cli.py main(): no command prints the help on stdout and exits 2 with nothing on stderr.
-    "no command": ([], "cli.py main(): print a one-line 'choose a command' error on stderr"),
-    # replay of a file with no records at all says '0 records' and exits 0.
-    "replay of a file with no records": (["replay", "{tmp}/garbage.tlog"],
-                                         "replay_run/cli: no records in any log is a user mistake (exit 2)"),
+    # these three were bugs (cli.py until a34f26a): a FileExistsError traceback, the help on
+    # stdout with nothing on stderr, and "0 records" with exit 0
+    "replay predictions under a file": ["replay", "--predictions", "{tmp}/afile/p.jsonl", "{tmp}/x.tlog"],
+    "no command": [],
+    "replay of a file with no records": ["replay", "{tmp}/garbage.tlog"],
 }
 
 BRIDGE_CASES = {
@@ -105,9 +98,8 @@ def setup(tmp_path_factory):
     ctx = dict(tmp=tmp, env=env, busy=busy.getsockname()[1])
     # Every case up front, two at a time (each companion start imports numpy/scipy: ~1 s).
     jobs = {("companion", k): a for k, a in COMPANION_CASES.items()}
-    jobs.update({("companion-bug", k): a for k, (a, _) in COMPANION_KNOWN_BUGS.items()})
     jobs.update({("sim-bridge", k): a for k, a in BRIDGE_CASES.items()})
-    exe = {"companion": need("companion"), "companion-bug": need("companion"), "sim-bridge": need("sim-bridge")}
+    exe = {"companion": need("companion"), "sim-bridge": need("sim-bridge")}
     with ThreadPoolExecutor(max_workers=2) as pool:
         futs = {key: pool.submit(_run, ctx, exe[key[0]], args) for key, args in jobs.items()}
         ctx["results"] = {key: f.result() for key, f in futs.items()}
@@ -132,16 +124,6 @@ def _assert_one_line_error(rc: int, err: str, out: str, what: str) -> None:
 def test_companion_user_mistakes(setup, case):
     rc, err, out = setup["results"][("companion", case)]
     _assert_one_line_error(rc, err, out, case)
-
-
-@pytest.mark.parametrize("case", sorted(COMPANION_KNOWN_BUGS))
-def test_companion_user_mistakes_known_bugs(setup, case):
-    _, fix = COMPANION_KNOWN_BUGS[case]
-    rc, err, out = setup["results"][("companion-bug", case)]
-    try:
-        _assert_one_line_error(rc, err, out, case)
-    except AssertionError:
-        pytest.xfail(f"known bug, fix: {fix}")
 
 
 @pytest.mark.parametrize("case", sorted(BRIDGE_CASES))
