@@ -61,8 +61,12 @@ def main() -> int:
     print(f"{'120 s prediction':50s} {'ms':>8s}")
     for name, fn in rows:
         print(f"{name:50s} {timeit(fn):8.3f}")
-    snap_ms = timeit(ident.snapshot, 10)
-    print(f"{'identifier snapshot (not this module)':50s} {snap_ms:8.3f}")
+    def fresh_snapshot():
+        ident._cache = None  # measure the work, not the per-update cache
+        return ident.snapshot()
+
+    snap_ms = timeit(fresh_snapshot, 10)
+    print(f"{'identifier snapshot, uncached (not this module)':50s} {snap_ms:8.3f}")
 
     def end_to_end():
         pr.observe(st)
