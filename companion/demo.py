@@ -46,7 +46,7 @@ def run_demo(out_dir: Path, duration_s: float = 720.0, speedup: float = 25.0,
            "--nmea-out", f"udpout:127.0.0.1:{nmea_port}", "--nmea-out-tags",
            "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}", "--start-epoch", f"{EPOCH:.0f}",
            "--truth-csv", str(files["truth"]), "--held-truth-csv", str(files["held"]),
-           "--held-truth-every", "5", "--held-truth-horizon", "120"]
+           "--held-truth-every", "5", "--held-truth-horizon", "125"]
     cfg = Config()
     cfg.links.nmea = [f"udpin:127.0.0.1:{nmea_port}"]
     cfg.links.mavlink = f"tcp:127.0.0.1:{mav_port}"

@@ -66,10 +66,15 @@ class Score:
 
 
 def score(predictions: str | Path, held_csv: str | Path, truth_csv: str | Path,
-          epoch_s: float = 0.0, warmup_s: float = 300.0, tol_s: float = 0.25,
+          epoch_s: float = 0.0, warmup_s: float = 300.0, tol_s: float = 5.0,
           length_m: float = 175.0) -> Score:
-    """Errors of the published (valid) predictions whose start lies within ``tol_s`` of a fork
-    instant of the held-order truth, after ``warmup_s``; baselines on the same instants."""
+    """Errors of the published (valid) predictions after ``warmup_s``, with baselines on the
+    same instants.
+
+    A prediction made at t is scored against the latest held-order fork tf <= t (at most
+    ``tol_s`` earlier) when the orders did not change between tf and t: the fork then is the
+    path the ship sails from t with the orders held, and its point at t + h is compared with
+    the prediction's point at offset h (the held horizon must reach t - tf + 120 s)."""
     held = read_held(held_csv)
     truth = read_truth(truth_csv)
     dt_truth = truth[1].t_s - truth[0].t_s
@@ -82,14 +87,18 @@ def score(predictions: str | Path, held_csv: str | Path, truth_csv: str | Path,
         t = p.t - epoch_s
         if t < warmup_s or not p.valid or not forks.size:
             continue
-        i = int(np.argmin(np.abs(forks - t)))
-        tf = float(forks[i])
-        if abs(tf - t) > tol_s:
+        i = int(np.searchsorted(forks, t + 1e-6)) - 1
+        if i < 0:
             continue
+        tf = float(forks[i])
         hp = held[tf]
         k_truth = int(round(t / dt_truth))
-        if k_truth >= len(truth):
+        k_fork = int(round(tf / dt_truth))
+        if t - tf > tol_s or k_truth >= len(truth) or hp[-1, 0] < (t - tf) + max(HORIZONS_S) - 1e-6:
             continue
+        orders = {(truth[k].delta_c_rad, truth[k].n_c_rpm) for k in range(k_fork, k_truth + 1)}
+        if len(orders) != 1:
+            continue  # the helm moved between the fork and the prediction
         tr = truth[k_truth]
         st = to_ship_state(tr)
         cands = {"model": p,
@@ -120,7 +129,7 @@ def score(predictions: str | Path, held_csv: str | Path, truth_csv: str | Path,
 
 
 def format_score(sc: Score, length_m: float = 175.0) -> str:
-    lines = [f"{sc.n} scored instants (valid predictions at held-order fork times, after warm-up)",
+    lines = [f"{sc.n} scored instants (valid predictions after warm-up, orders unchanged since the held-order fork)",
              f"{'predictor':10s} " + " ".join(f"{int(h):>4d}s med" for h in HORIZONS_S)
              + f" {'120s p95':>9s} {'med/L':>6s}"]
     for name in ("model", "ctrv", "dr"):
