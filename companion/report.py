@@ -54,13 +54,19 @@ def plot_predictions(predictions, out_dir, held_csv=None, epoch_s: float = 0.0,
 
     if forks.size:
         # detail panels at instants that coincide with held-order forks, spread over the run
-        cands = [p for p in preds if p.valid and np.min(np.abs(forks - (p.t - epoch_s))) < 0.25]
+        def latest_fork(p):
+            i = int(np.searchsorted(forks, p.t - epoch_s + 1e-6)) - 1
+            return float(forks[i]) if i >= 0 else None
+
+        cands = [p for p in preds if p.valid and latest_fork(p) is not None
+                 and p.t - epoch_s - latest_fork(p) < 5.0]
         if cands:
             pick = [cands[int(i)] for i in np.linspace(len(cands) // 2, len(cands) - 1, min(n_detail, len(cands)))]
             fig, axes = plt.subplots(1, len(pick), figsize=(4.5 * len(pick), 4.5), squeeze=False)
             for ax, p in zip(axes[0], pick):
-                tf = float(forks[np.argmin(np.abs(forks - (p.t - epoch_s)))])
+                tf = latest_fork(p)
                 hp = held[tf]
+                hp = hp[hp[:, 0] >= (p.t - epoch_s - tf) - 1e-6]  # the held path from the prediction's instant
                 hn = np.array([frame.to_ned(a, b) for a, b in hp[:, 1:3]])
                 pn = np.array([frame.to_ned(q[1], q[2]) for q in p.path])
                 ax.plot(hn[:, 1], hn[:, 0], "k-", lw=2, label="held-order truth")
