@@ -306,3 +306,14 @@ def _is_float(v) -> bool:
         return True
     except (TypeError, ValueError):
         return False
+
+
+def wait_tcp_listening(port: int, timeout_s: float = 20.0) -> None:
+    """Until a TCP server accepts on 127.0.0.1:port (bounded)."""
+    def ok():
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return True
+        except OSError:
+            return False
+    wait_for(ok, timeout_s, interval_s=0.1, what=f"a TCP server on port {port}")

@@ -25,21 +25,12 @@ from pathlib import Path
 import pytest
 
 from companion.decode import decode_named_float, decode_predpath
-from e2e_util import (MavListener, Procs, child_env, companion_heartbeat, free_port,
+from e2e_util import (wait_tcp_listening, MavListener, Procs, child_env, companion_heartbeat, free_port,
                             mavlogdump_types, metres_between, mavlink_msg_module, named, need,
                             read_jsonl, socat_pty_pair, wait_for)
 
 pytestmark = pytest.mark.timeout(240)
 
-
-def _wait_tcp_listening(port: int, timeout_s: float = 20.0) -> None:
-    def ok():
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
-                return True
-        except OSError:
-            return False
-    wait_for(ok, timeout_s, interval_s=0.1, what=f"a TCP server on port {port}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -222,7 +213,7 @@ def test_kill_9_then_restart_warm_starts_and_the_files_stay_readable(tmp_path):
             need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "3000", "--speedup", "4",
             "--nmea-out", f"udpout:127.0.0.1:{nmea_port}", "--nmea-out-tags",
             "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}"])
-        _wait_tcp_listening(mav_port)
+        wait_tcp_listening(mav_port)
         base = [need("companion"), "run", "--nmea", f"udpin:127.0.0.1:{nmea_port}",
                 "--mavlink", f"tcp:127.0.0.1:{mav_port}", "--clock", "source", "--quiet"]
 
@@ -296,7 +287,7 @@ def test_a_dropped_autopilot_link_neither_stalls_the_nmea_nor_stays_down(tmp_pat
         mav_cmd = [need("sim-bridge"), "run", "--scenario", "zigzag20", "--realtime",
                    "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}", "--duration"]
         mav1 = procs.start("bridge_mav1", mav_cmd + ["3"])
-        _wait_tcp_listening(mav_port)
+        wait_tcp_listening(mav_port)
         pred, tlog = tmp_path / "p.jsonl", tmp_path / "c.tlog"
         t0 = time.monotonic()
         c = procs.start("companion", [need("companion"), "run", "--nmea", f"udpin:127.0.0.1:{nmea_port}",

@@ -30,20 +30,11 @@ import time
 import pytest
 
 from companion.decode import decode_predpath
-from e2e_util import (MavListener, Procs, child_env, companion_heartbeat, free_port, metres_between,
+from e2e_util import (wait_tcp_listening, MavListener, Procs, child_env, companion_heartbeat, free_port, metres_between,
                       mavlink_msg_module, angle_diff_deg, named, need, read_jsonl, read_truth_csv, wait_for)
 
 pytestmark = pytest.mark.timeout(240)
 
-
-def _wait_tcp_listening(port: int, timeout_s: float = 20.0) -> None:
-    def ok():
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
-                return True
-        except OSError:
-            return False
-    wait_for(ok, timeout_s, interval_s=0.1, what=f"a TCP server on port {port}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -60,7 +51,7 @@ def test_companion_behind_mavproxy_reaches_a_ground_station_on_another_output(tm
         listener = MavListener()  # the ground station, on MAVProxy's second output
         procs.start("bridge", [need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "600",
                                "--realtime", "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}"])
-        _wait_tcp_listening(mav_port)
+        wait_tcp_listening(mav_port)
         mp_dir = tmp_path / "mavproxy"
         mp_dir.mkdir()
         mp = procs.start("mavproxy", [
@@ -220,7 +211,7 @@ def test_gpsd_as_the_nmea_source_heading_and_position_reach_the_companion(tmp_pa
                                                      free_port("udp"))
         relay = _relay(bridge_port, gpsd_in, stats_relay)
         procs.start("gpsd", [gpsd, "-N", "-n", "-S", str(gpsd_port), f"udp://127.0.0.1:{gpsd_in}"])
-        _wait_tcp_listening(gpsd_port)
+        wait_tcp_listening(gpsd_port)
         adapter = _gpsd_adapter(gpsd_port, comp_port, stats_gpsd)
         pred, truth = tmp_path / "p.jsonl", tmp_path / "truth.csv"
         comp = procs.start("companion", [
