@@ -736,7 +736,6 @@ class Identifier:
         if not (np.all(np.isfinite(A_p)) and np.all(np.isfinite(N_p))):
             return
         states = self.states
-        ns = len(states)
         outs = [states.index(o) for o in self.outputs]
         rows = [(j, A_p[i].tolist(), float(B_p[i]), float(e0_p[i]), N_p[i].tolist())
                 for i, j in enumerate(outs)]

@@ -9,7 +9,6 @@ through :class:`ServoMap`), RPM, ESC_TELEMETRY_1_TO_4. Our own companion's messa
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from companion.health import Health, HealthConfig

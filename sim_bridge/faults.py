@@ -11,7 +11,7 @@ Sans-I/O: ``Faults.apply(reading)`` and ``Faults.corrupt(sentence)``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 
 import numpy as np

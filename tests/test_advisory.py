@@ -10,7 +10,7 @@ import pytest
 from companion.advisory import AdvisoryConfig, AdvisoryEncoder, N_FLOATS, predpath_floats, split_f32, f32
 from companion.decode import decode_named_float, decode_predpath, is_companion_heartbeat, _to_latlon
 from companion.geo import LocalFrame
-from companion.mav import make_mav, mavlink
+from companion.mav import make_mav
 from companion.nmea_advisory import NmeaAdvisory
 from companion.predict import Predictor, current_from
 from companion.state import ShipState

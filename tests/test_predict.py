@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from companion.predict import DiscreteLinearModel, PredictConfig, Predictor, current_from
-from companion.predictions_io import Prediction, dumps, loads, PredictionWriter, read_predictions
+from companion.predictions_io import dumps, loads, PredictionWriter, read_predictions
 from companion.state import ShipState
 from companion.geo import LocalFrame
 

@@ -14,7 +14,7 @@ import pytest
 
 from companion.measurements import Kind, Measurement
 from companion.nmea_in import NmeaParser
-from companion.prefilter import PreFilter, PreFilterConfig
+from companion.prefilter import PreFilter
 from companion.units import DEG
 from sim_bridge.manoeuvres import get_scenario
 from sim_bridge.nmea_out import NmeaRenderer
