@@ -31,6 +31,8 @@ log = logging.getLogger("companion")
 
 # Telemetry the companion needs at the estimator rate from an ArduPilot Rover (protocols.md 5:
 # SITL streams everything at 1 Hz by default, far too slow for identification).
+TICK_AFTER_S = 1.0  # with no input for this long, advance the estimator clock every so often
+
 REQUESTED_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD",
                       "SERVO_OUTPUT_RAW", "RPM", "SYSTEM_TIME")
 
@@ -255,7 +257,7 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     counts = {"nmea": 0, "mavlink": 0}
     rates = {"nmea": 0.0, "mavlink": 0.0}
     t_start = time.time()
-    next_hb = next_save = next_req = t_start
+    next_hb = next_save = next_req = next_tick = last_input_t = t_start
     last_rate_t, last_counts = t_start, dict(counts)
     vehicle_sysid = None
     mav_enc = make_mav(sysid, 191)
@@ -275,6 +277,18 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
                 o.drain()  # what ground stations send back is not an input; keep the queue empty
             if not batch:
                 time.sleep(0.005)
+                if (not pipe.source_clock and now - last_input_t >= TICK_AFTER_S
+                        and now >= next_tick):
+                    # Nothing heard: advance the estimator clock anyway, so lost sensors are
+                    # flagged (and said as STATUSTEXT); logged, so replay ticks the same.
+                    next_tick = now + TICK_AFTER_S
+                    t = quantise_time(now)
+                    recorder.tick(t)
+                    ev = pipe.advance(t)
+                    if ev:
+                        send(sinks.handle(ev), t)
+            else:
+                last_input_t = now
             batch.sort(key=lambda b: b[0])  # stable: equal times keep link order
             for t_rx, kind, k, payload in batch:
                 t = quantise_time(t_rx)

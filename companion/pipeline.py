@@ -32,7 +32,8 @@ from companion.state import ShipState
 @dataclass(frozen=True, slots=True)
 class Event:
     """Something the chain produced: kind 'state' (ShipState), 'params' (dict of floats),
-    'prediction' (Prediction)."""
+    'prediction' (Prediction), 'status' ((text, is_warning): a change worth telling the
+    bridge, e.g. heading or position lost)."""
 
     kind: str
     t_s: float
@@ -71,6 +72,7 @@ class Pipeline:
         self._mav_offset: float | None = None
         self._mav_t: float | None = None
         self.unclocked = 0
+        self._can_predict: bool | None = None  # unknown until the first state
 
     # ------------------------------------------------------------------ inputs
     def feed_nmea(self, line: str | bytes, t_rx_s: float, source: str = "nmea0",
@@ -150,12 +152,25 @@ class Pipeline:
         if s.t_s >= self._next_params:
             self._next_params = s.t_s + self._params_period
             ev.append(Event("params", s.t_s, self.ident.params_row()))
+        # Checked on every state (not only at publication) so a loss is told within the
+        # sensors' staleness time.
+        can = s.ok("psi_rad") and s.ok("lat_deg", "lon_deg")
+        if can != self._can_predict:
+            first, self._can_predict = self._can_predict is None, can
+            missing = [n for n, ok in (("heading", s.ok("psi_rad")),
+                                       ("position", s.ok("lat_deg", "lon_deg"))) if not ok]
+            if not can:
+                what = "waiting for" if first else "lost:"
+                ev.append(Event("status", s.t_s, (f"PRED: {what} {' and '.join(missing)}", not first)))
+            elif not first:
+                ev.append(Event("status", s.t_s, ("PRED: heading and position back", False)))
+                self._next_pred = s.t_s  # publish at once
         if s.t_s >= self._next_pred:
             # Snapshot at the publication rate: the predictor and the observer use the
             # model of the last publication (cheap, and identical in live and replay).
             self._next_pred = s.t_s + self._pred_period
             self.model = self.ident.snapshot()
-            if s.ok("psi_rad") and s.ok("lat_deg", "lon_deg"):
+            if can:
                 p = self.predictor.predict(s, self.model, est)
                 self.last_prediction = p
                 self.n_predictions += 1

@@ -11,7 +11,10 @@ NMEA lines in the tlog — documented encoding, one TUNNEL (id 385) message per 
 - ``target_system`` = 0, ``target_component`` = the NMEA source index (``nmea<k>``);
 - sent as the companion itself (sysid, compid 191), tlog time = receive time (UNIX s).
 
-These records only ever go to the log, never on a link. Messages we send are logged with
+A TUNNEL with ``payload_type`` :data:`TUNNEL_TICK` (32802, empty payload) marks an instant at
+which the live loop, hearing nothing, advanced the estimator clock (so stale sensors are
+flagged); replay advances at the same instants. These records only ever go to the log, never
+on a link. Messages we send are logged with
 link bits 3, as MAVProxy does. The writer is :class:`companion.tlog.TlogWriter` (one write per
 record, unbuffered: a crash loses nothing already written).
 """
@@ -27,6 +30,7 @@ from companion.tlog import TlogWriter
 
 TUNNEL_NMEA = 32800
 TUNNEL_NMEA_CONT = 32801
+TUNNEL_TICK = 32802  # no payload: the live loop advanced the estimator clock with no input
 OUT_LINK = 3
 
 
@@ -84,6 +88,13 @@ class Recorder:
             text = raw.decode("ascii", "replace").strip()
             if text:
                 self._nmea.write(self._fmt(text, unix_s) + "\n")
+
+    def tick(self, unix_s: float) -> None:
+        """The live loop advanced the clock with no input (see TUNNEL_TICK)."""
+        if self._tlog is not None:
+            m = mavlink.MAVLink_tunnel_message(0, 0, TUNNEL_TICK, 0, [0] * 128)
+            self._tlog.write_msg(unix_s, m, self._mav, link=0)
+            self.records += 1
 
     def close(self) -> None:
         if self._tlog is not None:

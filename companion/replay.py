@@ -5,6 +5,7 @@
 allows (no sleeping: pacing is the caller's business):
 
 - ``kind == "mavlink"``: ``payload`` is a pymavlink message, ``t_s`` its tlog time;
+- ``kind == "tick"``: the live run advanced its clock with no input at ``t_s`` (no payload);
 - ``kind == "nmea"``: ``payload`` is the sentence (str, no TAG block), ``source`` the NMEA
   source (``nmea<k>``: the file's index among the NMEA files given, or for NMEA lines
   carried in a tlog, the recorded source index).
@@ -31,7 +32,7 @@ from typing import Iterable, Iterator, NamedTuple
 
 from companion.mav import make_mav
 from companion.nmea_log import parse_logged_line
-from companion.recording import TUNNEL_NMEA, TUNNEL_NMEA_CONT
+from companion.recording import TUNNEL_NMEA, TUNNEL_NMEA_CONT, TUNNEL_TICK
 from companion.state import ShipState
 
 _TS = struct.Struct(">Q")
@@ -82,7 +83,9 @@ def iter_tlog(path: str | Path, stats: dict | None = None) -> Iterator[Record]:
         last_us = usec
         t = (usec & ~3) / 1e6
         for m in msgs:
-            if m.get_type() == "TUNNEL" and m.payload_type in (TUNNEL_NMEA, TUNNEL_NMEA_CONT):
+            if m.get_type() == "TUNNEL" and m.payload_type == TUNNEL_TICK:
+                yield Record(t, "tick", None, "")
+            elif m.get_type() == "TUNNEL" and m.payload_type in (TUNNEL_NMEA, TUNNEL_NMEA_CONT):
                 pending += bytes(m.payload[:m.payload_length])
                 if m.payload_type == TUNNEL_NMEA:
                     yield Record(t, "nmea", pending.decode("ascii", "replace"), f"nmea{m.target_component}")

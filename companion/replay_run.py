@@ -26,7 +26,9 @@ def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None) -
             if t_first is None:
                 t_first = rec.t_s
             t_last = rec.t_s
-            if rec.kind == "nmea":
+            if rec.kind == "tick":
+                ev = pipe.advance(rec.t_s)
+            elif rec.kind == "nmea":
                 ev = pipe.feed_nmea(rec.payload, rec.t_s, rec.source or "nmea0", t_is_source=True)
             else:
                 m = rec.payload

@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 
 from companion.advisory import AdvisoryConfig, AdvisoryEncoder
+from companion.mav import mavlink
 from companion.nmea_advisory import NmeaAdvisory
 from companion.params_csv import ParamsCsvWriter
 from companion.pipeline import Event
@@ -87,6 +88,12 @@ class Sinks:
                     row = dict(e.payload)
                     row.setdefault("t_s", e.t_s)
                     self.params.write(row)
+            elif e.kind == "status":
+                text, warning = e.payload
+                log.warning("%s", text) if warning else log.info("%s", text)
+                if self.encoder is not None:
+                    sev = mavlink.MAV_SEVERITY_WARNING if warning else mavlink.MAV_SEVERITY_INFO
+                    packets.append(self.encoder.pack(self.encoder.status_text(text, sev)))
             elif e.kind == "prediction":
                 p = e.payload
                 if self.predictions is not None:
