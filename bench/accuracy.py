@@ -42,8 +42,7 @@ from companion.observer import CurrentObserver, ObserverConfig  # noqa: E402
 from companion.predict import PredictConfig, Predictor  # noqa: E402
 from sim_bridge.manoeuvres import ShaftStep, TurningCircle, ZigZag, thesis_excitation  # noqa: E402
 from sim_bridge.simulator import SimConfig, Simulator  # noqa: E402
-from sim_bridge.truth import to_ship_state  # noqa: E402
-from companion.units import KNOT_MPS  # noqa: E402
+from sim_bridge.truth import to_ship_state, with_sensor_noise  # noqa: E402
 
 L_M = 175.0
 HORIZONS = (30.0, 60.0, 120.0)
@@ -84,15 +83,7 @@ NOISE_FIELDS: set | None = None   # --noise-fields: perturb only these (None = a
 
 
 def _noisy(rng, s):
-    q = lambda x, d: round(x / d) * d
-    n = dataclasses.replace(
-        s, vn_mps=s.vn_mps + rng.normal(0, 0.05), ve_mps=s.ve_mps + rng.normal(0, 0.05),
-        u_mps=q(s.u_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
-        v_mps=q(s.v_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
-        psi_rad=math.radians(q(math.degrees(s.psi_rad) + rng.normal(0, 0.1), 0.1)) % (2 * math.pi),
-        r_radps=s.r_radps + math.radians(rng.normal(0, 0.5) / 60.0),
-        phi_rad=s.phi_rad + math.radians(rng.normal(0, 0.01)),
-        delta_rad=s.delta_rad + math.radians(rng.normal(0, 0.1)))
+    n = with_sensor_noise(s, rng)
     if NOISE_FIELDS is None:
         return n
     return dataclasses.replace(s, **{f: getattr(n, f) for f in NOISE_FIELDS})

@@ -72,3 +72,26 @@ def to_ship_state(s: TruthSample, valid_all: bool = True):
                       if n != "t_s" and not math.isnan(getattr(st, n))) if valid_all else frozenset()
     import dataclasses
     return dataclasses.replace(st, valid=names)
+
+
+def with_sensor_noise(st, rng):
+    """``st`` (a ShipState) as the default simulated sensors would measure it
+    (sim_bridge/sensors.py defaults after thesis app. E: GPS velocity 0.05 m/s, Doppler log
+    0.01 kn quantised, heading 0.1 deg quantised, ROT 0.5 deg/min, roll 0.01 deg, rudder
+    0.1 deg), without going through NMEA and the pre-filter: for benches and tests of the
+    estimators. ``rng`` is a numpy Generator."""
+    import dataclasses
+
+    from companion.units import KNOT_MPS
+
+    def q(x, d):
+        return round(x / d) * d
+
+    return dataclasses.replace(
+        st, vn_mps=st.vn_mps + rng.normal(0, 0.05), ve_mps=st.ve_mps + rng.normal(0, 0.05),
+        u_mps=q(st.u_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
+        v_mps=q(st.v_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
+        psi_rad=math.radians(q(math.degrees(st.psi_rad) + rng.normal(0, 0.1), 0.1)) % (2 * math.pi),
+        r_radps=st.r_radps + math.radians(rng.normal(0, 0.5) / 60.0),
+        phi_rad=st.phi_rad + math.radians(rng.normal(0, 0.01)),
+        delta_rad=st.delta_rad + math.radians(rng.normal(0, 0.1)))

@@ -20,10 +20,9 @@ import numpy as np
 from companion.current import CurrentEstimator
 from companion.identify import IdentConfig, Identifier
 from companion.predict import PredictConfig, Predictor
-from companion.units import KNOT_MPS
 from sim_bridge.manoeuvres import TurningCircle, ZigZag
 from sim_bridge.simulator import SimConfig, Simulator
-from sim_bridge.truth import to_ship_state
+from sim_bridge.truth import to_ship_state, with_sensor_noise
 
 L = 175.0
 H = 120.0
@@ -37,19 +36,6 @@ class _Then:
 
     def commands(self, t_s, truth, psi0_rad):
         return (self.a if t_s < self.at_s else self.b).commands(t_s, truth, psi0_rad)
-
-
-def _noisy(rng, s):
-    """Sensor noise of sim_bridge/sensors.py defaults (as bench/accuracy.py --noisy)."""
-    q = lambda x, d: round(x / d) * d
-    return dataclasses.replace(
-        s, vn_mps=s.vn_mps + rng.normal(0, 0.05), ve_mps=s.ve_mps + rng.normal(0, 0.05),
-        u_mps=q(s.u_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
-        v_mps=q(s.v_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
-        psi_rad=math.radians(q(math.degrees(s.psi_rad) + rng.normal(0, 0.1), 0.1)) % (2 * math.pi),
-        r_radps=s.r_radps + math.radians(rng.normal(0, 0.5) / 60.0),
-        phi_rad=s.phi_rad + math.radians(rng.normal(0, 0.01)),
-        delta_rad=s.delta_rad + math.radians(rng.normal(0, 0.1)))
 
 
 @functools.lru_cache(maxsize=None)
@@ -75,7 +61,7 @@ def run(name: str, linear: bool = False):
         if k % 2 == 0:
             s = to_ship_state(tr)
             if noisy:
-                s = _noisy(rng, s)
+                s = with_sensor_noise(s, rng)
             ce = cur.update(s)
             ident.update(s)
             pred.observe(s)

@@ -11,10 +11,9 @@ import pytest
 
 from companion.current import CurrentConfig, CurrentEstimator
 from companion.observer import CurrentObserver
-from companion.units import KNOT_MPS
 from sim_bridge.manoeuvres import get_scenario
 from sim_bridge.simulator import SimConfig, Simulator
-from sim_bridge.truth import to_ship_state
+from sim_bridge.truth import to_ship_state, with_sensor_noise
 
 
 def _states(model="nonlinear", scenario="thesis", duration_s=600.0, waves=False, every=2):
@@ -30,21 +29,9 @@ def _err(est):
 
 
 def _noisy(states, seed=1):
-    """Sensor noise like sim_bridge/sensors.py defaults (USCGC Healy, thesis table E.1): GPS
-    Doppler velocity 0.05 m/s, log 0.01 kn + 0.01 kn quantum, gyro 0.1 deg + 0.1 quantum,
-    rate gyro 0.5 deg/min, rudder 0.1 deg."""
+    """Sensor noise of the sim_bridge/sensors.py defaults (USCGC Healy, thesis table E.1)."""
     rng = np.random.default_rng(seed)
-    q = lambda x, s: round(x / s) * s
-    out = []
-    for s in states:
-        out.append(dataclasses.replace(
-            s, vn_mps=s.vn_mps + rng.normal(0, 0.05), ve_mps=s.ve_mps + rng.normal(0, 0.05),
-            u_mps=q(s.u_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
-            v_mps=q(s.v_mps / KNOT_MPS + rng.normal(0, 0.01), 0.01) * KNOT_MPS,
-            psi_rad=math.radians(q(math.degrees(s.psi_rad) + rng.normal(0, 0.1), 0.1)) % (2 * math.pi),
-            r_radps=s.r_radps + math.radians(rng.normal(0, 0.5) / 60.0),
-            delta_rad=s.delta_rad + math.radians(rng.normal(0, 0.1))))
-    return out
+    return [with_sensor_noise(s, rng) for s in states]
 
 
 def test_noise_free_current_recovered_290_1p5():
