@@ -3,7 +3,7 @@
 For every published prediction (1 Hz) after the warm-up, the 30/60/120 s point errors of the
 identified model, CTRV and DR against the simulator's held-order truth (``Simulator.fork()``
 holds the present orders), on the same instants, and the max-roll error. The identified model
-(companion.identify) is fed perfect-sensor states (``to_ship_state``) by default, ``--noisy``
+(companion.ident.identify) is fed perfect-sensor states (``to_ship_state``) by default, ``--noisy``
 adds sensor noise like sim_bridge/sensors.py defaults.
 
     .venv/bin/python bench/accuracy.py [--out bench_out] [--noisy] [--only NAME ...] [--jobs 2]
@@ -36,13 +36,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from companion.current import CurrentEstimator  # noqa: E402
-from companion.identify import IdentConfig, Identifier  # noqa: E402
-from companion.observer import CurrentObserver, ObserverConfig  # noqa: E402
-from companion.predict import PredictConfig, Predictor  # noqa: E402
-from sim_bridge.manoeuvres import ShaftStep, TurningCircle, ZigZag, thesis_excitation  # noqa: E402
-from sim_bridge.simulator import SimConfig, Simulator  # noqa: E402
-from sim_bridge.truth import to_ship_state, with_sensor_noise  # noqa: E402
+from companion.filter.current import CurrentEstimator  # noqa: E402
+from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
+from companion.filter.observer import CurrentObserver, ObserverConfig  # noqa: E402
+from companion.predict.predictor import PredictConfig, Predictor  # noqa: E402
+from sim_bridge.sim.manoeuvres import ShaftStep, TurningCircle, ZigZag, thesis_excitation  # noqa: E402
+from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
+from companion.formats.truth import to_ship_state, with_sensor_noise  # noqa: E402
 
 L_M = 175.0
 HORIZONS = (30.0, 60.0, 120.0)

@@ -15,12 +15,12 @@ import resource
 import time
 import tracemalloc
 
-from companion.nmea_in import NmeaParser
-from companion.prefilter import PreFilter
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.nmea_out import NmeaRenderer
-from sim_bridge.sensors import SensorSuite
-from sim_bridge.simulator import SimConfig, Simulator
+from companion.inputs.nmea import NmeaParser
+from companion.filter.prefilter import PreFilter
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.io.nmea_out import NmeaRenderer
+from sim_bridge.io.sensors import SensorSuite
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 
 def rss_mb() -> float:

@@ -1,12 +1,12 @@
 """Whole-pipeline bench (issue 7 "Must show"): simulated hours through everything the live
 companion runs, at full speed, in one process and without sockets.
 
-    sim_bridge.bridge.Bridge (containership + sensors -> NMEA lines, ArduPilot Rover MAVLink 2
+    sim_bridge.io.bridge.Bridge (containership + sensors -> NMEA lines, ArduPilot Rover MAVLink 2
     packets, rates raised to 10 Hz by the SET_MESSAGE_INTERVAL requests the companion sends)
       -> bytes decoded as a link would (NMEA line bytes; pymavlink parse of each packet)
-      -> companion.pipeline.Pipeline (parse, pre-filter, ELS identification, current, prediction)
-      -> companion.session.Sinks (predictions file, PREDPATH / NAMED_VALUE_FLOAT encoding)
-      [-> companion.recording.Recorder tlog with --tlog]
+      -> companion.engine.pipeline.Pipeline (parse, pre-filter, ELS identification, current, prediction)
+      -> companion.engine.sinks.Sinks (predictions file, PREDPATH / NAMED_VALUE_FLOAT encoding)
+      [-> companion.io.recording.Recorder tlog with --tlog]
 
 Prints: wall time (total, and the companion's share without the simulator), input records/s,
 latency from the input that completes a state to the prediction output (mean, p99, max: the
@@ -31,21 +31,21 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from companion.config import Config  # noqa: E402
-from companion.mav import make_mav, mavlink  # noqa: E402
-from companion.pipeline import Pipeline  # noqa: E402
-from companion.recording import Recorder  # noqa: E402
-from companion.session import Sinks  # noqa: E402
-from sim_bridge.bridge import Bridge  # noqa: E402
-from sim_bridge.faults import Faults  # noqa: E402
-from sim_bridge.manoeuvres import get_scenario  # noqa: E402
-from sim_bridge.nmea_out import NmeaRenderer  # noqa: E402
-from sim_bridge.rover_mavlink import RoverConfig, RoverEmulator  # noqa: E402
-from sim_bridge.sensors import SensorSuite  # noqa: E402
-from sim_bridge.simulator import SimConfig, Simulator  # noqa: E402
+from companion.app.config import Config  # noqa: E402
+from companion.core.mav import make_mav, mavlink  # noqa: E402
+from companion.engine.pipeline import Pipeline  # noqa: E402
+from companion.io.recording import Recorder  # noqa: E402
+from companion.engine.sinks import Sinks  # noqa: E402
+from sim_bridge.io.bridge import Bridge  # noqa: E402
+from sim_bridge.io.faults import Faults  # noqa: E402
+from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
+from sim_bridge.io.nmea_out import NmeaRenderer  # noqa: E402
+from sim_bridge.io.rover_mavlink import RoverConfig, RoverEmulator  # noqa: E402
+from sim_bridge.io.sensors import SensorSuite  # noqa: E402
+from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
 
 EPOCH = 1700000000.0
-# what companion.app requests from an ArduPilot (REQUESTED_MESSAGES), at links.request_rate_hz
+# what companion.app.live requests from an ArduPilot (REQUESTED_MESSAGES), at links.request_rate_hz
 REQUESTED = ("ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD", "SERVO_OUTPUT_RAW", "RPM",
              "SYSTEM_TIME")
 
@@ -158,10 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     bridge = Bridge(sim, SensorSuite(), NmeaRenderer(), rover, Faults(), start_epoch_s=EPOCH)
     pipe = Pipeline(cfg, None)
     sinks = Sinks(cfg.outputs, sysid=1)
-    recorder = Recorder(out_dir / "companion.tlog" if a.tlog else None, sysid=1)
+    recorder = Recorder(out_dir / "companion.formats.tlog" if a.tlog else None, sysid=1)
     rx = make_mav(255, 190)  # the companion link's decoder
     gcs = make_mav(1, 191)
-    # the companion's rate requests, as companion.app sends them once the vehicle is seen
+    # the companion's rate requests, as companion.app.live sends them once the vehicle is seen
     for name in REQUESTED:
         msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
         req = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,

@@ -13,12 +13,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from companion.advisory import AdvisoryEncoder  # noqa: E402
-from companion.identify import IdentConfig, Identifier  # noqa: E402
-from companion.predict import DiscreteLinearModel, Predictor, current_from  # noqa: E402
-from sim_bridge.manoeuvres import thesis_excitation  # noqa: E402
-from sim_bridge.simulator import SimConfig, Simulator  # noqa: E402
-from sim_bridge.truth import to_ship_state  # noqa: E402
+from companion.formats.advisory import AdvisoryEncoder  # noqa: E402
+from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
+from companion.predict.predictor import DiscreteLinearModel, Predictor, current_from  # noqa: E402
+from sim_bridge.sim.manoeuvres import thesis_excitation  # noqa: E402
+from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
+from companion.formats.truth import to_ship_state  # noqa: E402
 
 A = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933], [-0.000951134, -0.104688, 0.00994907, 7.51062e-07],
               [0.00203869, -0.298553, -0.0198093, -0.0448522], [0, 0, 1, 0]])
@@ -53,7 +53,7 @@ def main() -> int:
     enc = AdvisoryEncoder()
     rows = [
         ("true linear model (scalar), h 0.2 s", lambda: pr.predict(st, lin, cur)),
-        ("identified model (companion.identify), h 0.2 s", lambda: pr.predict(st, Forced, cur)),
+        ("identified model (companion.ident.identify), h 0.2 s", lambda: pr.predict(st, Forced, cur)),
         ("CTRV baseline", lambda: pr.predict(st, None, cur, predictor="ctrv")),
         ("DR baseline", lambda: pr.predict(st, None, cur, predictor="dr")),
     ]

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import time
 
-from sim_bridge.held import held_paths_arrays
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.simulator import SimConfig, Simulator
+from sim_bridge.sim.held import held_paths_arrays
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 
 def _rate(cfg: SimConfig, scenario: str, duration_s: float = 600.0, repeat: int = 3) -> float:

@@ -5,7 +5,7 @@
                    [--integrator rk4|rk2|euler] [--step S] [--current SET,DRIFT] [--waves]
                    [--seed N] [--twin] [--schedule CSV] [--truth-csv PATH]
                    [--held-truth-csv PATH --held-truth-every S --held-truth-horizon H] [--fast]
-                   [bridge outputs: see sim_bridge.bridge]
+                   [bridge outputs: see sim_bridge.io.bridge]
 """
 
 from __future__ import annotations
@@ -15,12 +15,12 @@ import math
 import sys
 from pathlib import Path
 
-from sim_bridge.containership import ShipStoppedError
-from sim_bridge.truth_out import TruthFiles
-from sim_bridge.manoeuvres import (Schedule, ZigZag, default_duration_s, describe_scenario,
+from sim_bridge.ships.containership import ShipStoppedError
+from sim_bridge.io.truth_out import TruthFiles
+from sim_bridge.sim.manoeuvres import (Schedule, ZigZag, default_duration_s, describe_scenario,
                                    get_scenario, list_scenarios)
-from sim_bridge.simulator import SimConfig, SimulationError, Simulator
-from sim_bridge.truth import TruthSample
+from sim_bridge.sim.simulator import SimConfig, SimulationError, Simulator
+from companion.formats.truth import TruthSample
 
 PROG = "sim-bridge"
 # Scenarios written for the thesis' 20 deg rudder; the others default to the stock 10 deg.
@@ -183,7 +183,7 @@ def _cmd_run(args) -> int:
         raise UsageError("--held-truth-every/--held-truth-horizon need --held-truth-csv PATH")
     sim = build_simulator(args)
     try:
-        from sim_bridge.bridge import bridge_requested, run_bridge
+        from sim_bridge.io.bridge import bridge_requested, run_bridge
     except ImportError:
         bridge_requested = None
     if bridge_requested is not None and bridge_requested(args):
@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--held-truth-horizon", type=_positive("--held-truth-horizon"), metavar="H",
                     help="held horizon (default 120 s)")
     try:
-        from sim_bridge.bridge import add_bridge_arguments
+        from sim_bridge.io.bridge import add_bridge_arguments
         add_bridge_arguments(pr)
     except ImportError:
         pass
@@ -238,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
         pr.add_argument("--fast", action="store_true", help="as fast as possible (default without outputs)")
     pr.set_defaults(func=_cmd_run)
     try:
-        from sim_bridge.sitl_json import add_parser as add_sitl_parser
+        from sim_bridge.io.sitl_json import add_parser as add_sitl_parser
         add_sitl_parser(sub)
     except ImportError:
         pass

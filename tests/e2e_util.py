@@ -178,8 +178,8 @@ def socat_pty_pair(procs: Procs, name: str = "socat", timeout_s: float = 10.0) -
 
 
 def mavlink_msg_module():
-    """pymavlink through companion.mav (MAVLink 2 + ardupilotmega set before use)."""
-    from companion.mav import mavutil  # noqa: WPS433 - sets MAVLINK20 and the dialect first
+    """pymavlink through companion.core.mav (MAVLink 2 + ardupilotmega set before use)."""
+    from companion.core.mav import mavutil  # noqa: WPS433 - sets MAVLINK20 and the dialect first
     return mavutil
 
 

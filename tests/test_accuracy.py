@@ -17,12 +17,12 @@ import math
 
 import numpy as np
 
-from companion.current import CurrentEstimator
-from companion.identify import IdentConfig, Identifier
-from companion.predict import PredictConfig, Predictor
-from sim_bridge.manoeuvres import TurningCircle, ZigZag
-from sim_bridge.simulator import SimConfig, Simulator
-from sim_bridge.truth import to_ship_state, with_sensor_noise
+from companion.filter.current import CurrentEstimator
+from companion.ident.identify import IdentConfig, Identifier
+from companion.predict.predictor import PredictConfig, Predictor
+from sim_bridge.sim.manoeuvres import TurningCircle, ZigZag
+from sim_bridge.sim.simulator import SimConfig, Simulator
+from companion.formats.truth import to_ship_state, with_sensor_noise
 
 L = 175.0
 H = 120.0

@@ -11,14 +11,14 @@ import time
 import pynmea2
 import pytest
 
-import companion.nmea_types  # noqa: F401  (THS, HRM, ROR)
+import companion.formats.nmea_types  # noqa: F401  (THS, HRM, ROR)
 
-from sim_bridge.bridge import Bridge, add_bridge_arguments, run_bridge
-from sim_bridge.links import TcpServerLink, UdpOutLink, UrlError, open_link, parse_url
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.nmea_out import NmeaRenderer
-from sim_bridge.sensors import SensorConfig, SensorSuite
-from sim_bridge.simulator import SimConfig, Simulator
+from sim_bridge.io.bridge import Bridge, add_bridge_arguments, run_bridge
+from companion.io.links import TcpServerLink, UdpOutLink, UrlError, open_link, parse_url
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.io.nmea_out import NmeaRenderer
+from sim_bridge.io.sensors import SensorConfig, SensorSuite
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 
 def _nmea_bridge():

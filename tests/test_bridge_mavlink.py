@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from companion.mav import make_mav, mavlink
-from sim_bridge.bridge import Bridge, add_bridge_arguments, run_bridge
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.rover_mavlink import RoverEmulator, pwm_to_rudder_rad, rudder_rad_to_pwm
-from sim_bridge.simulator import SimConfig, Simulator
+from companion.core.mav import make_mav, mavlink
+from sim_bridge.io.bridge import Bridge, add_bridge_arguments, run_bridge
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.io.rover_mavlink import RoverEmulator, pwm_to_rudder_rad, rudder_rad_to_pwm
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 GCS = make_mav(255, 190)
 

@@ -6,14 +6,14 @@ import math
 import pynmea2
 import pytest
 
-import companion.nmea_types  # noqa: F401  (registers THS, HRM, ROR)
-from companion.nmea_log import parse_logged_line
-from sim_bridge.bridge import Bridge
-from sim_bridge.faults import FaultConfig, Faults, GpsJump, SensorDrop
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.nmea_out import NmeaRenderer
-from sim_bridge.sensors import SensorConfig, SensorSuite
-from sim_bridge.simulator import SimConfig, Simulator
+import companion.formats.nmea_types  # noqa: F401  (registers THS, HRM, ROR)
+from companion.formats.nmea_log import parse_logged_line
+from sim_bridge.io.bridge import Bridge
+from sim_bridge.io.faults import FaultConfig, Faults, GpsJump, SensorDrop
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.io.nmea_out import NmeaRenderer
+from sim_bridge.io.sensors import SensorConfig, SensorSuite
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 KN = 1852.0 / 3600.0
 
@@ -96,7 +96,7 @@ def test_every_sentence_parses_and_matches_truth(twin):
 
 
 def test_hrm_roll_period_and_amplitudes_from_a_sine():
-    from sim_bridge.sensors import SensorReading
+    from sim_bridge.io.sensors import SensorReading
     r = NmeaRenderer()
     line = ""
     for k in range(600):  # 60 s of a 12 s, 3 deg roll at 10 Hz
@@ -126,7 +126,7 @@ def test_faults_drop_jump_corrupt():
         if m.sentence_type == "HDT":
             hdt_times.append(o.t_s)
         if m.sentence_type == "GGA" and 10.0 <= o.t_s < 20.0:
-            from companion.geo import radii_m
+            from companion.core.geo import radii_m
             dn = math.radians(m.latitude - s.lat_deg) * radii_m(s.lat_deg)[0]
             assert dn == pytest.approx(100.0, abs=0.1)
         if m.sentence_type == "RSA" and o.t_s >= 30.0:
@@ -138,7 +138,7 @@ def test_faults_drop_jump_corrupt():
 
 def test_log_formats_roundtrip(tmp_path):
     import argparse
-    from sim_bridge.bridge import add_bridge_arguments, run_bridge
+    from sim_bridge.io.bridge import add_bridge_arguments, run_bridge
     for fmt in ("tag", "signalk"):
         p = argparse.ArgumentParser()
         add_bridge_arguments(p)

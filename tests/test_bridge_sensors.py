@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.sensors import SensorConfig, SensorSuite, quantise
-from sim_bridge.simulator import SimConfig, Simulator
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.io.sensors import SensorConfig, SensorSuite, quantise
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 
 def _run(cfg: SensorConfig, seconds: float = 60.0, scenario="zigzag20", step_s=0.05):

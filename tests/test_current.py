@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from companion.current import CurrentConfig, CurrentEstimator
-from companion.observer import CurrentObserver
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.simulator import SimConfig, Simulator
-from sim_bridge.truth import to_ship_state, with_sensor_noise
+from companion.filter.current import CurrentConfig, CurrentEstimator
+from companion.filter.observer import CurrentObserver
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.sim.simulator import SimConfig, Simulator
+from companion.formats.truth import to_ship_state, with_sensor_noise
 
 
 def _states(model="nonlinear", scenario="thesis", duration_s=600.0, waves=False, every=2):
@@ -51,7 +51,7 @@ def test_noise_free_current_recovered_290_1p5():
 def test_updates_only_at_low_turn_rate_and_rudder():
     cfg = CurrentConfig(gate_timeout_s=math.inf)
     est = CurrentEstimator(cfg)
-    from sim_bridge.manoeuvres import TurningCircle
+    from sim_bridge.sim.manoeuvres import TurningCircle
     states = _states(scenario=TurningCircle(20.0, start_s=60.0), duration_s=300.0)
     used = []
     for s in states:
@@ -134,7 +134,7 @@ def test_no_doppler_observer_with_the_identified_model_on_the_nonlinear_ship():
     ambiguity stays with the sway, not the current: sway within 0.03 m/s and current within
     1 deg / 0.03 kn after 300 s (the former tuning, current 0.002 and model 0.005 m/s/sqrt(s),
     let the loop drift to 0.16 m/s and 9 deg)."""
-    from companion.identify import IdentConfig, Identifier
+    from companion.ident.identify import IdentConfig, Identifier
     est = CurrentEstimator(observer=CurrentObserver())
     ident = Identifier(IdentConfig())
     model = None

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.decode import decode_named_float, decode_predpath
+from companion.formats.predpath_decode import decode_named_float, decode_predpath
 from e2e_util import (wait_tcp_listening, MavListener, Procs, child_env, companion_heartbeat, free_port,
                             mavlogdump_types, metres_between, mavlink_msg_module, named, need,
                             read_jsonl, socat_pty_pair, wait_for)
@@ -45,7 +45,7 @@ def live(tmp_path_factory):
         _, pty_bridge, pty_companion = socat_pty_pair(procs)
         nmea_port, mav_port = free_port("udp"), free_port("tcp")
         listener = MavListener()
-        files = {k: tmp / v for k, v in dict(tlog="companion.tlog", pred="predictions.jsonl",
+        files = {k: tmp / v for k, v in dict(tlog="companion.formats.tlog", pred="predictions.jsonl",
                                              truth="truth.csv").items()}
         t0 = time.monotonic()
         comp = procs.start("companion", [
@@ -106,7 +106,7 @@ def test_live_companion_messages_arrive_at_1hz_and_decode_to_the_predictions_fil
     assert abs(spacing - 1.0) < 0.05  # 1 Hz in the input's time base too
     assert abs(len(rp) - len(pp)) <= 1 and abs(len(rs) - len(pp)) <= 1
 
-    # Decoded PREDPATH (companion.decode) against the predictions file, within 1 m.
+    # Decoded PREDPATH (companion.formats.predpath_decode) against the predictions file, within 1 m.
     preds = {round(p["t"], 3): p for p in read_jsonl(live["files"]["pred"])}
     worst_m = 0.0
     n_points = 0
@@ -255,8 +255,8 @@ def test_kill_9_then_restart_warm_starts_and_the_files_stay_readable(tmp_path):
         digest_c = hashlib.sha256(after_kill).hexdigest()[:16]
         assert f"warm start from {model} (sha256 {digest_c})" in c.stderr()
         assert "does not fit" not in c.stderr() and "unreadable" not in c.stderr()
-        from companion.config import Config
-        from companion.pipeline import Pipeline
+        from companion.app.config import Config
+        from companion.engine.pipeline import Pipeline
         state = json.loads(after_kill)
         pipe = Pipeline(Config(), state)
         loaded = pipe.ident.to_dict()

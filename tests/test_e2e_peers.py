@@ -29,7 +29,7 @@ import time
 
 import pytest
 
-from companion.decode import decode_predpath
+from companion.formats.predpath_decode import decode_predpath
 from e2e_util import (wait_tcp_listening, MavListener, Procs, child_env, companion_heartbeat, free_port, metres_between,
                       mavlink_msg_module, angle_diff_deg, named, need, read_jsonl, read_truth_csv, wait_for)
 

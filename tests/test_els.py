@@ -1,4 +1,4 @@
-"""MISO RLS/ELS (companion.els) against analytic least squares and known ARMAX systems."""
+"""MISO RLS/ELS (companion.ident.els) against analytic least squares and known ARMAX systems."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from companion.els import FORGETTING_MODES, ElsConfig, MisoEstimator, batch_least_squares
+from companion.ident.els import FORGETTING_MODES, ElsConfig, MisoEstimator, batch_least_squares
 
 
 def _arx_data(n=400, seed=1):

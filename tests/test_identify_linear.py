@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from companion.identify import IdentConfig, Identifier, prime_scale
-from companion.state import ShipState
-from sim_bridge.manoeuvres import thesis_excitation
-from sim_bridge.simulator import SimConfig, Simulator
-from sim_bridge.truth import to_ship_state
+from companion.ident.identify import IdentConfig, Identifier, prime_scale
+from companion.core.state import ShipState
+from sim_bridge.sim.manoeuvres import thesis_excitation
+from sim_bridge.sim.simulator import SimConfig, Simulator
+from companion.formats.truth import to_ship_state
 
 L, U0 = 175.0, 7.0
 # containership.md sec. 2, order v r p phi
@@ -33,7 +33,7 @@ EIG_TRUE = np.linalg.eigvals(A_TRUE)
 ROLL_OMEGA = abs(EIG_TRUE[np.argmax(np.abs(EIG_TRUE.imag))])     # |lambda| of the roll pair
 VALID = frozenset({"u_mps", "v_mps", "p_radps", "r_radps", "phi_rad", "delta_rad"})
 # The thesis' verification build-up (ch. V.A) identifies the thesis' linear model; the default
-# model adds nonlinear steering terms (companion.identify, thesis ch. VI), tested separately.
+# model adds nonlinear steering terms (companion.ident.identify, thesis ch. VI), tested separately.
 THESIS = dict(lateral_terms=(), surge="constant", diff_window_s=0.0)
 
 
@@ -224,7 +224,7 @@ def test_default_model_on_the_linear_ship():
     find the true linear dynamics, and its terms must contribute little over the data."""
     ident, _, errs = run(linear_states(), IdentConfig(), EIG_TRUE)
     m = ident.snapshot()
-    from companion.identify import LATERAL_TERMS
+    from companion.ident.identify import LATERAL_TERMS
     lin = non = 0.0
     for s in linear_states()[1500::25]:
         U = math.hypot(s.u_mps, s.v_mps)
@@ -249,10 +249,10 @@ def _logm_reference(F, G, E, tau):
 
 
 def test_eigen_logarithm_equals_scipy_logm():
-    """Eq. 4.10 through eig(F) (companion.identify.continuous_from_discrete) against scipy's
+    """Eq. 4.10 through eig(F) (companion.ident.identify.continuous_from_discrete) against scipy's
     logm of the augmented [[F G E], [0 1 0], [0 0 1]]: the true linear ship discretised, the
     identified model, and a defective F (falls back to logm)."""
-    from companion.identify import continuous_from_discrete
+    from companion.ident.identify import continuous_from_discrete
     tau = 0.2 * U0 / L
     M = np.zeros((6, 6))
     M[:4, :4] = A_TRUE * (L / U0)          # prime time: d/dt' = (L/U) d/dt
@@ -263,7 +263,7 @@ def test_eigen_logarithm_equals_scipy_logm():
     m = Identifier(IdentConfig(**THESIS))
     for s in linear_states()[:1500]:
         m.update(s)
-    from companion.identify import augmented_F
+    from companion.ident.identify import augmented_F
     A_p, B_p, e0_p, *_ = m._lateral_params()
     F = augmented_F(A_p, m.outputs, m.states, tau, "trapezoid")
     cases.append((F, np.r_[tau * B_p, 0.0], np.r_[tau * e0_p, 0.0]))
@@ -284,7 +284,7 @@ def _euler_prime_data(noise_r=0.0, seed=0, n=6000):
     """States of a known prime-I delta-form model x' += tau (A' x' + B' d + e0' + N' t(x'))
     (the identifier's own model structure, mean rudder over the step) at U = 7 m/s, under
     random rudder steps; measurement noise on r (rad/s) optional."""
-    from companion.identify import LATERAL_TERMS
+    from companion.ident.identify import LATERAL_TERMS
     rng = np.random.default_rng(seed)
     S = prime_scale(("v", "p", "r", "phi"), U0, L)
     Ap = (L / U0) * (A_TRUE * (1 / S)[None, :]) * S[:, None]

@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 
-from companion.identify import IdentConfig, Identifier
-from sim_bridge.manoeuvres import TurningCircle, thesis_excitation
-from sim_bridge.simulator import SimConfig, Simulator
-from sim_bridge.truth import to_ship_state
+from companion.ident.identify import IdentConfig, Identifier
+from sim_bridge.sim.manoeuvres import TurningCircle, thesis_excitation
+from sim_bridge.sim.simulator import SimConfig, Simulator
+from companion.formats.truth import to_ship_state
 
 T_TURN = 240.0          # thesis_excitation: steady +20 deg from 240 s to 330 s
 T_F = 0.2 / (1 - 0.99)  # forgetting time constant, 20 s
@@ -70,7 +70,7 @@ def test_surge_settles_and_predicts():
     assert np.all(np.isfinite(snaps[600].eig))
 
 
-# ---- the default model: nonlinear steering terms, usability latch (companion.identify) --------
+# ---- the default model: nonlinear steering terms, usability latch (companion.ident.identify) --------
 
 @functools.lru_cache(maxsize=None)
 def run_default():
@@ -88,7 +88,7 @@ def run_default():
 def _steady_turn(m, delta_rad, U):
     """The model's steady turn (prime-I rates = 0, p' = 0) at rudder delta and speed U."""
     from scipy.optimize import fsolve
-    from companion.identify import LATERAL_TERMS
+    from companion.ident.identify import LATERAL_TERMS
 
     k = (m.u0_mps / U) ** 2
 

@@ -7,11 +7,11 @@ import math
 
 import pytest
 
-from companion.mav import make_mav, mavlink
-from companion.mavlink_in import MavlinkConfig, MavlinkDecoder, ServoMap
-from companion.measurements import Kind
-from companion.prefilter import PreFilter
-from companion.units import DEG
+from companion.core.mav import make_mav, mavlink
+from companion.inputs.mavlink import MavlinkConfig, MavlinkDecoder, ServoMap
+from companion.core.measurements import Kind
+from companion.filter.prefilter import PreFilter
+from companion.core.units import DEG
 
 M = mavlink
 
@@ -115,9 +115,9 @@ def test_garbage_never_raises():
 
 
 def test_rover_emulator_stream_against_truth():
-    rm = pytest.importorskip("sim_bridge.rover_mavlink")
-    from sim_bridge.manoeuvres import get_scenario
-    from sim_bridge.simulator import SimConfig, Simulator
+    rm = pytest.importorskip("sim_bridge.io.rover_mavlink")
+    from sim_bridge.sim.manoeuvres import get_scenario
+    from sim_bridge.sim.simulator import SimConfig, Simulator
 
     truth = Simulator(SimConfig(rudder_limit_deg=20.0), get_scenario("zigzag20")).run(120.0)
     emu = rm.RoverEmulator(rm.RoverConfig(default_rate_hz=10.0))

@@ -7,10 +7,10 @@ import math
 
 import pytest
 
-from companion.measurements import Kind
-from companion.nmea_in import NmeaConfig, NmeaParser
-from companion.nmea_log import nmea_checksum
-from companion.units import DEG, KNOT_MPS
+from companion.core.measurements import Kind
+from companion.inputs.nmea import NmeaConfig, NmeaParser
+from companion.formats.nmea_log import nmea_checksum
+from companion.core.units import DEG, KNOT_MPS
 
 
 def s(body: str) -> str:

@@ -7,9 +7,9 @@ import math
 
 from hypothesis import given, settings, strategies as st
 
-from companion.measurements import Kind
-from companion.nmea_in import ANNOTATIONS, NmeaParser
-from companion.nmea_log import nmea_checksum
+from companion.core.measurements import Kind
+from companion.inputs.nmea import ANNOTATIONS, NmeaParser
+from companion.formats.nmea_log import nmea_checksum
 
 TYPES = ["HDT", "THS", "HDG", "HDM", "ROT", "XDR", "HRM", "RSA", "ROR", "RPM", "GGA", "RMC",
          "VTG", "GLL", "VBW", "VHW", "VDR", "MWV", "ZDA", "GSV", "XYZ"]

@@ -2,16 +2,16 @@
 inputs are told within 2 s even when nothing more arrives, and the clock ticks that let it
 say so are recorded in the tlog so its replay gives the same events."""
 
-from companion.config import Config
-from companion.pipeline import Pipeline
-from companion.recording import Recorder
-from companion.replay import iter_records
-from sim_bridge.bridge import Bridge
-from sim_bridge.faults import Faults
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.nmea_out import NmeaRenderer
-from sim_bridge.sensors import SensorSuite
-from sim_bridge.simulator import SimConfig, Simulator
+from companion.app.config import Config
+from companion.engine.pipeline import Pipeline
+from companion.io.recording import Recorder
+from companion.io.replay import iter_records
+from sim_bridge.io.bridge import Bridge
+from sim_bridge.io.faults import Faults
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.io.nmea_out import NmeaRenderer
+from sim_bridge.io.sensors import SensorSuite
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 EPOCH = 1700000000.0
 
@@ -31,7 +31,7 @@ def _run_then_silence(tlog_path, feed_s=20.0, silence_s=4.0):
             events += pipe.feed_nmea(line, t, "nmea0")
     t_last = EPOCH + bridge.t_s
     t = t_last
-    while t < t_last + silence_s:  # what companion.app does when nothing arrives: tick
+    while t < t_last + silence_s:  # what companion.app.live does when nothing arrives: tick
         t += 0.5
         rec.tick(t)
         events += pipe.advance(t)

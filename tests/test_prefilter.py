@@ -2,7 +2,7 @@
 
 Stream: the 20/20 zig-zag of the nonlinear containership (rudder limit 20 deg), the bridge's
 simulated sensors with their default noise (gyro 10 Hz 0.1 deg quantised, roll 10 Hz 0.01 deg,
-GPS 2 Hz ...), rendered as NMEA by the bridge and parsed by companion.nmea_in.
+GPS 2 Hz ...), rendered as NMEA by the bridge and parsed by companion.inputs.nmea.
 """
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ import math
 import numpy as np
 import pytest
 
-from companion.measurements import Kind, Measurement
-from companion.nmea_in import NmeaParser
-from companion.prefilter import PreFilter
-from companion.units import DEG
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.nmea_out import NmeaRenderer
-from sim_bridge.sensors import SensorSuite
-from sim_bridge.simulator import SimConfig, Simulator
+from companion.core.measurements import Kind, Measurement
+from companion.inputs.nmea import NmeaParser
+from companion.filter.prefilter import PreFilter
+from companion.core.units import DEG
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.io.nmea_out import NmeaRenderer
+from sim_bridge.io.sensors import SensorSuite
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 UNIX0 = 1.7e9
 T_END = 400.0

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from companion.measurements import Kind
-from companion.nmea_in import NmeaConfig, NmeaParser
-from companion.prefilter import PreFilter, PreFilterConfig
-from companion.replay import iter_records
-from companion.units import DEG, KNOT_MPS
+from companion.core.measurements import Kind
+from companion.inputs.nmea import NmeaConfig, NmeaParser
+from companion.filter.prefilter import PreFilter, PreFilterConfig
+from companion.io.replay import iter_records
+from companion.core.units import DEG, KNOT_MPS
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 REAL = SHARED / "real-nmea"

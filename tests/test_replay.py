@@ -1,4 +1,4 @@
-"""Recording and replay: a session written by companion.recording (tlog with MAVLink and
+"""Recording and replay: a session written by companion.io.recording (tlog with MAVLink and
 NMEA-as-TUNNEL, raw NMEA capture) replays to the same records and to the same states as the
 live feed; timestamped and bare NMEA logs; states CSV bit for bit."""
 
@@ -11,14 +11,14 @@ from pathlib import Path
 
 import pytest
 
-from companion.mav import make_mav, mavlink
-from companion.mavlink_in import MavlinkDecoder
-from companion.nmea_in import NmeaParser
-from companion.nmea_log import nmea_checksum
-from companion.prefilter import PreFilter
-from companion.recording import Recorder
-from companion.replay import ReplayError, iter_records, write_states_csv
-from companion.state import ShipState
+from companion.core.mav import make_mav, mavlink
+from companion.inputs.mavlink import MavlinkDecoder
+from companion.inputs.nmea import NmeaParser
+from companion.formats.nmea_log import nmea_checksum
+from companion.filter.prefilter import PreFilter
+from companion.io.recording import Recorder
+from companion.io.replay import ReplayError, iter_records, write_states_csv
+from companion.core.state import ShipState
 
 FIX = Path(__file__).resolve().parent / "fixtures" / "nmea"
 SHARED = Path(__file__).resolve().parents[2] / "shared"
@@ -148,7 +148,7 @@ def test_corrupt_tlog_resyncs(tmp_path):
     data[300:340] = b"\xAA" * 40  # garbage over a couple of records
     tl.write_bytes(bytes(data))
     stats = {}
-    from companion.replay import iter_tlog
+    from companion.io.replay import iter_tlog
     recs = list(iter_tlog(tl, stats))
     assert 45 <= len(recs) < 50 and stats["tlog_bad"] > 0
 

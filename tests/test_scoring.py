@@ -1,15 +1,15 @@
-"""companion.scoring against constructed truths: a prediction that *is* the true held-order
+"""companion.eval.scoring against constructed truths: a prediction that *is* the true held-order
 path scores ~0, one shifted by a known distance scores that distance, and a prediction made
 between two forks is scored only when the helm did not move in between."""
 
 import numpy as np
 import pytest
 
-from companion.predictions_io import Prediction, PredictionWriter
-from companion.scoring import read_held, score
-from sim_bridge.manoeuvres import Schedule
-from sim_bridge.simulator import SimConfig, Simulator
-from sim_bridge.truth_out import TruthFiles
+from companion.formats.predictions import Prediction, PredictionWriter
+from companion.eval.scoring import read_held, score
+from sim_bridge.sim.manoeuvres import Schedule
+from sim_bridge.sim.simulator import SimConfig, Simulator
+from sim_bridge.io.truth_out import TruthFiles
 
 N0 = 66.8523219694
 

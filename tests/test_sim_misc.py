@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.units import kn_to_mps
-from sim_bridge import containership as cs
+from companion.core.units import kn_to_mps
+from sim_bridge.ships import containership as cs
 from sim_bridge.cli import main
-from sim_bridge.held import held_paths, held_paths_arrays
-from sim_bridge.manoeuvres import (Schedule, ShaftStep, TurningCircle, ZigZag, get_scenario,
+from sim_bridge.sim.held import held_paths, held_paths_arrays
+from sim_bridge.sim.manoeuvres import (Schedule, ShaftStep, TurningCircle, ZigZag, get_scenario,
                                    list_scenarios, thesis_excitation)
-from sim_bridge.simulator import SimConfig, Simulator
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_bridge.manoeuvres import get_scenario
-from sim_bridge.simulator import SimConfig, Simulator
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.sim.simulator import SimConfig, Simulator
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 REF = SHARED / "reference"

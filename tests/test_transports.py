@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from companion.mav import make_mav, mavlink
-from companion.transports import LinkUrlError, open_link, parse_url
+from companion.core.mav import make_mav, mavlink
+from companion.io.transports import LinkUrlError, open_link, parse_url
 
 FIX = Path(__file__).resolve().parent / "fixtures" / "nmea"
 

@@ -11,11 +11,11 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from companion.identify import IdentConfig, Identifier
-from companion.state import ShipState
-from sim_bridge.manoeuvres import thesis_excitation
-from sim_bridge.simulator import SimConfig, Simulator
-from sim_bridge.truth import to_ship_state
+from companion.ident.identify import IdentConfig, Identifier
+from companion.core.state import ShipState
+from sim_bridge.sim.manoeuvres import thesis_excitation
+from sim_bridge.sim.simulator import SimConfig, Simulator
+from companion.formats.truth import to_ship_state
 
 # containership.md sec. 2 (order v r p phi), permuted to v p r phi
 _A = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933],

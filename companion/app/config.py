@@ -1,0 +1,141 @@
+"""The companion's one configuration object (a dataclass tree), loaded from TOML and the CLI.
+
+Each core module owns the dataclass of its own settings; this module composes them, so a
+setting is defined once, next to the code that uses it. ``companion config --example`` prints
+a commented TOML file with every default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from companion.app.configload import ConfigError, from_dict
+from companion.filter.current import CurrentConfig
+from companion.ident.identify import IdentConfig
+from companion.inputs.mavlink import MavlinkConfig
+from companion.inputs.nmea import NmeaConfig
+from companion.filter.observer import ObserverConfig
+from companion.predict.predictor import PredictConfig
+from companion.filter.prefilter import PreFilterConfig
+
+
+@dataclass
+class ShipConfig:
+    """The vessel. Defaults: Fossen's containership (L = 175 m, U0 = 7 m/s)."""
+
+    name: str = "containership"
+    length_m: float = 175.0        # prime-I normalisation length L (DESIGN.md sec. 3)
+    u0_mps: float = 7.0            # service speed U0
+    rudders: int = 1               # 2 for twin-rudder ships (eq. 2.1 superposition)
+    shafts: int = 1
+    doppler_log: bool = True       # speed log gives transverse water speed (VBW); else observer
+
+    def __post_init__(self) -> None:
+        if self.length_m <= 0 or self.u0_mps <= 0:
+            raise ValueError("ship.length_m and ship.u0_mps must be positive (e.g. length_m = 175.0)")
+        if self.rudders not in (1, 2) or self.shafts not in (1, 2, 3, 4):
+            raise ValueError("ship.rudders must be 1 or 2 and ship.shafts 1..4")
+
+
+@dataclass
+class LinksConfig:
+    """Where data comes from and where advisory output goes (pymavlink URL syntax)."""
+
+    nmea: list[str] = field(default_factory=lambda: ["udpin:0.0.0.0:10110"])
+    mavlink: str = "tcp:127.0.0.1:5762"    # ArduPilot SITL SERIAL1; "" for none
+    out: list[str] = field(default_factory=list)   # extra MAVLink outputs, e.g. udpout:127.0.0.1:14550
+    sysid: int = 0                 # 0: take the vehicle's sysid from its HEARTBEAT (1 until seen)
+    request_rates: bool = True     # ask the autopilot for telemetry rates (SET_MESSAGE_INTERVAL)
+    request_rate_hz: float = 10.0
+    # "receive": inputs are timed when they arrive (a ship's live feed). "source": the sender's
+    # clock (NMEA TAG-block c: times, MAVLink time_boot_ms via SYSTEM_TIME), for a simulator
+    # running faster than real time or a multiplexer that stamps its lines.
+    clock: str = "receive"
+
+    def __post_init__(self) -> None:
+        if self.clock not in ("receive", "source"):
+            raise ValueError(f"links.clock must be \"receive\" or \"source\", got {self.clock!r}")
+
+
+@dataclass
+class OutputsConfig:
+    tlog: str = ""                 # companion tlog (in + out + NMEA lines): "" for none
+    nmea_capture: str = ""         # raw NMEA capture with receive times ("" for none)
+    predictions: str = ""          # JSON Lines predictions file
+    params_csv: str = ""
+    states_csv: str = ""
+    nmea_out: list[str] = field(default_factory=list)   # NMEA for chart plotters (own ship + WPL)
+    model_file: str = ""           # identified model for warm start ("" = default per ship name)
+    predict_rate_hz: float = 1.0
+    params_every_s: float = 1.0
+    status_every_s: float = 1.0
+
+
+@dataclass
+class Config:
+    """The whole companion configuration: one section per concern (see config --example)."""
+
+    ship: ShipConfig = field(default_factory=ShipConfig)
+    links: LinksConfig = field(default_factory=LinksConfig)
+    outputs: OutputsConfig = field(default_factory=OutputsConfig)
+    nmea_in: NmeaConfig = field(default_factory=NmeaConfig)
+    mavlink_in: MavlinkConfig = field(default_factory=MavlinkConfig)
+    # Live inputs from several links arrive out of step by tens of ms: hold the estimator
+    # grid 0.2 s behind the newest input so none of them arrives "late".
+    prefilter: PreFilterConfig = field(default_factory=lambda: PreFilterConfig(hold_back_s=0.2))
+    identify: IdentConfig = field(default_factory=IdentConfig)
+    current: CurrentConfig = field(default_factory=CurrentConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    predict: PredictConfig = field(default_factory=PredictConfig)
+
+
+def load_config(path: str | Path | None) -> "Config":
+    """Defaults, overlaid by the TOML file at ``path`` (if given)."""
+    if not path:
+        return Config()
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"config file {p} not found; create one with: companion config --example > {p}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config file {p} is not valid TOML ({e}); compare with: companion config --example") from None
+    return from_dict(Config, data)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(v)
+
+
+def example_toml() -> str:
+    """A TOML file holding every setting at its default, each section with its docstring."""
+    cfg = Config()
+    out = ["# companion configuration. Every value shown is the default; delete what you don't change.",
+           "# Load with: companion run --config THIS_FILE.toml", ""]
+    for f in dataclasses.fields(cfg):
+        sec = getattr(cfg, f.name)
+        doc = (type(sec).__doc__ or "").strip().splitlines()
+        out.append(f"[{f.name}]")
+        if doc and not doc[0].startswith(type(sec).__name__ + "("):
+            out.append(f"# {doc[0]}")
+        for sf in dataclasses.fields(sec):
+            v = getattr(sec, sf.name)
+            if dataclasses.is_dataclass(v) or v is None:
+                continue
+            try:
+                out.append(f"{sf.name} = {_toml_value(v)}")
+            except TypeError:
+                continue
+        out.append("")
+    return "\n".join(out)

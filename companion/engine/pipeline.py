@@ -1,0 +1,184 @@
+"""The companion's processing chain as one sans-I/O object (DESIGN.md sec. 1).
+
+measurements (NMEA lines, MAVLink messages, with receive times)
+  -> pre-filter (ShipState on the estimator grid)
+  -> identification (ELS sway-roll-yaw + surge) and current estimation
+  -> prediction at the publication rate.
+
+Live (``companion run``), replay and the demo all drive this same object, with the same
+receive times, so the same input gives the same predictions bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from companion.filter.current import CurrentEstimator
+from companion.ident.identify import Identifier
+from companion.core.mav import COMPANION_COMPID
+from companion.inputs.mavlink import MavlinkDecoder
+from companion.formats.nmea_log import parse_logged_line
+from companion.inputs.nmea import NmeaParser
+from companion.filter.observer import CurrentObserver
+from companion.predict.predictor import Predictor
+from companion.formats.predictions import Prediction
+from companion.filter.prefilter import PreFilter
+from companion.core.state import ShipState
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """Something the chain produced: kind 'state' (ShipState), 'params' (dict of floats),
+    'prediction' (Prediction), 'status' ((text, is_warning): a change worth telling the
+    bridge, e.g. heading or position lost)."""
+
+    kind: str
+    t_s: float
+    payload: Any
+
+
+class Pipeline:
+    """Feed inputs with ``feed_nmea`` / ``feed_mavlink``; call ``advance(t_now)`` to run the
+    estimator grid up to ``t_now`` and collect the events produced."""
+
+    def __init__(self, cfg, ident_state: dict | None = None) -> None:
+        self.cfg = cfg
+        ship = cfg.ship
+        ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
+                                        h_s=1.0 / cfg.prefilter.rate_hz)
+        self.nmea = NmeaParser(cfg.nmea_in)
+        self.mavlink = MavlinkDecoder(cfg.mavlink_in)
+        self.prefilter = PreFilter(cfg.prefilter)
+        self.ident = (Identifier.from_dict(ident_state, ident_cfg) if ident_state
+                      else Identifier(ident_cfg))
+        self.warm_started = bool(ident_state)
+        self.no_doppler = not ship.doppler_log
+        observer = CurrentObserver(cfg.observer) if self.no_doppler else None
+        self.current = CurrentEstimator(cfg.current, observer=observer)
+        self.predictor = Predictor(cfg.predict)
+        self.model = None
+        self.last_state: ShipState | None = None
+        self.last_prediction: Prediction | None = None
+        self._pred_period = 1.0 / cfg.outputs.predict_rate_hz if cfg.outputs.predict_rate_hz > 0 else math.inf
+        self._params_period = cfg.outputs.params_every_s
+        self._next_pred = -math.inf
+        self._next_params = -math.inf
+        self.n_states = 0
+        self.n_predictions = 0
+        self.source_clock = cfg.links.clock == "source"
+        self._mav_offset: float | None = None
+        self._mav_t: float | None = None
+        self.unclocked = 0
+        self._can_predict: bool | None = None  # unknown until the first state
+
+    # ------------------------------------------------------------------ inputs
+    def feed_nmea(self, line: str | bytes, t_rx_s: float, source: str = "nmea0",
+                  t_is_source: bool = False) -> list[Event]:
+        """One NMEA line received at ``t_rx_s``; runs the grid up to that time.
+
+        With ``links.clock = "source"`` a line's TAG-block ``c:`` time is used instead of the
+        receive time (a multiplexer or the simulator stamps its lines; replay at any speed);
+        lines without one are dropped and counted (``unclocked``), unless ``t_is_source`` says
+        the given time already is the sender's (a replayed log's TAG time, split off by the
+        log reader)."""
+        t = t_rx_s
+        if self.source_clock:
+            text = line.decode("ascii", "replace") if isinstance(line, (bytes, bytearray)) else line
+            logged = parse_logged_line(text)
+            if logged.unix_s is None and t_is_source:
+                pass
+            elif logged.unix_s is None:
+                self.unclocked += 1  # no sender time: mixing time bases would corrupt the rates
+                return []
+            else:
+                t, line = logged.unix_s, logged.sentence
+        for m in self.nmea.parse(line, t, source):
+            self.prefilter.add(m)
+        return self.advance(t)
+
+    def feed_mavlink(self, msg, t_rx_s: float) -> list[Event]:
+        """One MAVLink message received at ``t_rx_s``; runs the grid up to that time.
+
+        With the source clock, the sender's ``time_boot_ms`` mapped to UNIX time by its
+        SYSTEM_TIME is used; messages without a boot time take the last such time, and
+        messages before the first SYSTEM_TIME are dropped (counted)."""
+        t = t_rx_s
+        if self.source_clock:
+            t = self._mav_source_time(msg)
+            if t is None:
+                self.unclocked += 1
+                return []
+        for m in self.mavlink.decode(msg, t):
+            self.prefilter.add(m)
+        return self.advance(t)
+
+    def _mav_source_time(self, msg) -> float | None:
+        if msg.get_srcComponent() == COMPANION_COMPID:
+            return self._mav_t
+        if msg.get_type() == "SYSTEM_TIME" and msg.time_unix_usec > 0:
+            self._mav_offset = msg.time_unix_usec * 1e-6 - msg.time_boot_ms * 1e-3
+        if self._mav_offset is None:
+            return None
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None:
+            self._mav_t = self._mav_offset + boot_ms * 1e-3
+        return self._mav_t
+
+    # ------------------------------------------------------------------ processing
+    def advance(self, t_now_s: float) -> list[Event]:
+        """Run the estimator grid up to ``t_now_s`` (input time base)."""
+        events: list[Event] = []
+        for s in self.prefilter.poll(t_now_s):
+            events.extend(self.process_state(s))
+        return events
+
+    def process_state(self, s: ShipState) -> list[Event]:
+        """One estimator-grid state through identification, current and prediction."""
+        ev = [Event("state", s.t_s, s)]
+        self.n_states += 1
+        self.last_state = s
+        if self.no_doppler and "v_mps" in s.valid:
+            s = dataclasses.replace(s, valid=s.valid - {"v_mps"})  # ship.doppler_log = false
+        est = self.current.update(s, self.model)
+        s_id = s
+        if self.no_doppler and math.isfinite(est.sway_mps) and not s.ok("v_mps"):
+            # No transverse log: the observer's sway stands in for it (thesis ch. VI).
+            s_id = dataclasses.replace(s, v_mps=est.sway_mps, valid=s.valid | {"v_mps"})
+        self.ident.update(s_id)
+        self.predictor.observe(s)
+        if s.t_s >= self._next_params:
+            self._next_params = s.t_s + self._params_period
+            ev.append(Event("params", s.t_s, self.ident.params_row()))
+        # Checked on every state (not only at publication) so a loss is told within the
+        # sensors' staleness time.
+        can = s.ok("psi_rad") and s.ok("lat_deg", "lon_deg")
+        if can != self._can_predict:
+            first, self._can_predict = self._can_predict is None, can
+            missing = [n for n, ok in (("heading", s.ok("psi_rad")),
+                                       ("position", s.ok("lat_deg", "lon_deg"))) if not ok]
+            if not can:
+                what = "waiting for" if first else "lost:"
+                ev.append(Event("status", s.t_s, (f"PRED: {what} {' and '.join(missing)}", not first)))
+            elif not first:
+                ev.append(Event("status", s.t_s, ("PRED: heading and position back", False)))
+                self._next_pred = s.t_s  # publish at once
+        if s.t_s >= self._next_pred:
+            # Snapshot at the publication rate: the predictor and the observer use the
+            # model of the last publication (cheap, and identical in live and replay).
+            self._next_pred = s.t_s + self._pred_period
+            self.model = self.ident.snapshot()
+            if can:
+                p = self.predictor.predict(s, self.model, est)
+                self.last_prediction = p
+                self.n_predictions += 1
+                ev.append(Event("prediction", s.t_s, p))
+        return ev
+
+    def status(self) -> dict:
+        return {"prefilter": self.prefilter.status(), "nmea": dict(self.nmea.counts),
+                "states": self.n_states, "predictions": self.n_predictions,
+                "model": getattr(self.model, "status", "none"),
+                "current": self.current.estimate}

@@ -1,0 +1,3 @@
+"""Judging predictions as a navigator would (docs/design.md sec. 7b): scoring against the held-
+order truth, reports and plots.
+"""

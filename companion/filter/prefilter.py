@@ -1,0 +1,602 @@
+"""Kalman pre-filter: validated, gated measurements -> ShipState on a fixed time grid
+(issue 4 "Pre-filter"; DESIGN.md sec. 1 and 8, thesis sec. V.G and ch. VI).
+
+The thesis differentiated 1 Hz angles for the rates, which made the estimator track noise;
+its 0.2 Hz FIR fixed that but delayed the prediction after a rudder order. Here each rate is a
+state of a small kinematic Kalman filter (filterpy ``KalmanFilter``), so it is estimated from
+the angle samples (and a rate sensor when there is one) with little lag:
+
+- heading: x = [psi, r, r_dot], white jerk; heading innovation wrapped to [-pi, pi);
+- roll:    x = [phi, p, p_dot], white jerk;
+- surge/sway through the water: x = [u, u_dot], [v, v_dot], white acceleration rate;
+- position/velocity: x = [north, vn, east, ve] in a local NED frame, white acceleration.
+
+Every update is gated by its normalised innovation squared against chi2(dof, gate_prob)
+(protocols.md sec. 6.1 pattern): a GPS jump or a corrupted heading is rejected and counted;
+rejections that persist for ``gate_reset_s`` re-initialise the filter on the measurement
+(the sensor really moved, or our state was wrong). Rudders, shaft speeds, orders, wind and
+current are held (last value) with staleness checks. Multi-rudder / multi-shaft
+superposition per DESIGN.md sec. 2 (eq. 2.1, 2.2).
+
+Time: ``add(m)`` only validates and buffers; ``poll(t_now_s)`` processes buffered
+measurements in time order up to each grid instant k*h and emits the state there, for every
+grid instant <= t_now (live, replay and simulation share this one code path; the output is a
+pure function of the input sequence). Measurements older than the last emitted instant are
+late (counted, dropped); a jump backwards or forwards of more than ``clock_jump_s`` restarts
+the filters on the new time base (counted).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.stats import chi2
+
+from companion.core.geo import LocalFrame
+from companion.core.health import Health, HealthConfig
+from companion.core.measurements import Kind, Measurement
+from companion.inputs.sources import SourceSelector
+from companion.core.state import ShipState
+from companion.core.units import DEG, wrap_2pi, wrap_pi
+
+NAN = math.nan
+
+
+@dataclass
+class PreFilterConfig:
+    """Pre-filter settings; noise figures are 1-sigma in SI units."""
+
+    rate_hz: float = 5.0                 # estimator rate (thesis: h = 0.2 s)
+    hold_back_s: float = 0.0             # live: emit only up to t_now - this (input latency)
+    gate_prob: float = 0.9999            # chi2 gate probability
+    gate_reset_s: float = 3.0            # persistent rejection this long -> re-initialise
+    reinit_after_s: float = 5.0          # filter not updated this long -> restart on next data
+    clock_jump_s: float = 30.0           # time steps larger than this restart the filters
+    origin_lat_deg: float | None = None  # local NED origin; None = first accepted fix
+    origin_lon_deg: float | None = None
+    # staleness (s) after which a state is flagged invalid (and a source loses priority)
+    stale_s: dict[str, float] = field(default_factory=lambda: {
+        "heading": 1.5, "yaw_rate": 1.5, "roll": 1.5, "roll_rate": 1.5, "rudder": 1.5,
+        "rudder_order": 5.0, "shaft_rpm": 3.5, "position": 1.9, "v_ground_ned": 1.9,
+        "sog_cog": 1.9, "u": 3.5, "v": 3.5, "wind_rel": 5.0, "current": 5.0})
+    # measurement noise
+    heading_std_rad: float = 0.12 * DEG  # 0.1 deg gyro noise + 0.1 deg quantisation
+    yaw_rate_std_radps: float = 0.05 * DEG
+    roll_std_rad: float = 0.02 * DEG
+    roll_rate_std_radps: float = 0.1 * DEG
+    speed_std_mps: float = 0.02
+    position_std_m: float = 3.0
+    vel_ground_std_mps: float = 0.1
+    # process noise: spectral densities of the white jerk / acceleration driving each filter
+    heading_jerk_psd: float = (0.02 * DEG) ** 2      # (rad/s^3)^2 s
+    roll_jerk_psd: float = (0.1 * DEG) ** 2
+    speed_accdot_psd: float = 1e-4                   # (m/s^3)^2 s
+    position_acc_psd: float = 0.02                   # (m/s^2)^2 s
+    # validity: a rate is valid only once its posterior std is below this
+    rate_valid_std_radps: float = 0.5 * DEG
+    # plausibility limits (reject beyond)
+    max_yaw_rate_radps: float = 6.0
+    max_roll_rate_radps: float = 3.0
+    max_rudder_rad: float = 60.0 * DEG
+    max_rpm: float = 10000.0
+    max_speed_mps: float = 40.0
+    health: HealthConfig | None = None
+
+
+def _jerk_q(dt: float, q: float) -> np.ndarray:
+    """Discrete Q of a white-jerk (constant-acceleration) 3-state chain, PSD q."""
+    d2, d3 = dt * dt, dt * dt * dt
+    return q * np.array([[d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
+                         [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
+                         [d3 / 6.0, d2 / 2.0, dt]])
+
+
+def _acc_q(dt: float, q: float) -> np.ndarray:
+    """Discrete Q of a white-acceleration (constant-velocity) 2-state chain, PSD q."""
+    return q * np.array([[dt ** 3 / 3.0, dt * dt / 2.0], [dt * dt / 2.0, dt]])
+
+
+class _Chain:
+    """A kinematic chain x = [y, y', (y'')] of order 2 or 3 around a filterpy KalmanFilter,
+    with its own clock, chi2 gating and optional angle wrap of state 0."""
+
+    def __init__(self, order: int, psd: float, init_var: tuple[float, ...], gate_prob: float,
+                 angle: bool = False) -> None:
+        self.order = order
+        self.psd = psd
+        self.angle = angle
+        self.init_var = init_var
+        self.kf = KalmanFilter(dim_x=order, dim_z=1)
+        self.t: float | None = None
+        self.t_update = -math.inf           # last accepted update, per observed state
+        self.t_obs = [-math.inf] * order
+        self.reject_since: list[float | None] = [None] * order  # per measured state
+        self._gate = chi2.ppf(gate_prob, 1)
+        self._H = [np.eye(1, order, i) for i in range(order)]
+
+    def _F(self, dt: float) -> np.ndarray:
+        if self.order == 3:
+            return np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+        return np.array([[1.0, dt], [0.0, 1.0]])
+
+    def _Q(self, dt: float) -> np.ndarray:
+        return _jerk_q(dt, self.psd) if self.order == 3 else _acc_q(dt, self.psd)
+
+    def init(self, t: float, i: int, z: float) -> None:
+        self.kf.x = np.zeros((self.order, 1))
+        self.kf.x[i, 0] = z
+        self.kf.P = np.diag(self.init_var).astype(float)
+        self.kf.P[i, i] = self._meas_var
+        self.t = t
+        self.t_update = t
+        self.t_obs = [-math.inf] * self.order
+        self.t_obs[i] = t
+        self.reject_since = [None] * self.order
+
+    def restart_state(self, t: float, i: int, z: float, var: float) -> None:
+        """Another sensor took over state i (its own bias): restart that state on it."""
+        self.predict_to(t)
+        self.kf.x[i, 0] = z
+        self.kf.P[i, :] = 0.0
+        self.kf.P[:, i] = 0.0
+        self.kf.P[i, i] = var
+        self.t_update = t
+        self.t_obs[i] = t
+        self.reject_since[i] = None
+
+    def predict_to(self, t: float) -> None:
+        dt = t - self.t
+        if dt > 0.0:
+            self.kf.predict(F=self._F(dt), Q=self._Q(dt))
+            self.t = t
+
+    def update(self, t: float, i: int, z: float, var: float, gate_reset_s: float,
+               reinit_after_s: float, switched: bool = False) -> str:
+        """Apply measurement of state i; returns 'init', 'ok' or 'rejected'."""
+        self._meas_var = var
+        if self.t is None or t - self.t_update > reinit_after_s:
+            self.init(t, i, z)
+            return "init"
+        if switched:
+            self.restart_state(t, i, z, var)
+            return "init"
+        self.predict_to(t)
+        x = self.kf.x
+        y = z - x[i, 0]
+        if self.angle and i == 0:
+            y = wrap_pi(y)
+        s = self.kf.P[i, i] + var
+        if y * y / s > self._gate:
+            since = self.reject_since[i]
+            if since is None:
+                self.reject_since[i] = t
+            elif t - since >= gate_reset_s:
+                self.restart_state(t, i, z, var)
+                return "init"
+            return "rejected"
+        self.reject_since[i] = None
+        self.kf.update(np.array([[x[i, 0] + y]]), R=var, H=self._H[i])
+        self.t_update = t
+        self.t_obs[i] = t
+        return "ok"
+
+    def peek(self, t: float) -> tuple[list[float], list[float]]:
+        """State and variances extrapolated to t, without changing the filter."""
+        dt = t - self.t
+        x = self.kf.x[:, 0]
+        if dt <= 0.0:
+            return [float(v) for v in x], [float(self.kf.P[k, k]) for k in range(self.order)]
+        F = self._F(dt)
+        xs = F @ x
+        P = F @ self.kf.P @ F.T + self._Q(dt)
+        return [float(v) for v in xs], [float(P[k, k]) for k in range(self.order)]
+
+
+class _CV2D:
+    """Constant-velocity [n, vn, e, ve] filter for position and ground velocity."""
+
+    def __init__(self, cfg: PreFilterConfig) -> None:
+        self.cfg = cfg
+        self.kf = KalmanFilter(dim_x=4, dim_z=2)
+        self.t: float | None = None
+        self.t_pos = -math.inf
+        self.t_vel = -math.inf
+        self.t_update = -math.inf
+        self.reject_since: dict[bool, float | None] = {True: None, False: None}  # per pos/vel
+        self._gate = chi2.ppf(cfg.gate_prob, 2)
+        self._Hp = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+        self._Hv = np.array([[0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+
+    def _FQ(self, dt: float):
+        F = np.eye(4)
+        F[0, 1] = F[2, 3] = dt
+        q = _acc_q(dt, self.cfg.position_acc_psd)
+        Q = np.zeros((4, 4))
+        Q[0:2, 0:2] = q
+        Q[2:4, 2:4] = q
+        return F, Q
+
+    def _init(self, t: float, z: np.ndarray, pos: bool, var: float) -> None:
+        self.kf.x = np.zeros((4, 1))
+        self.kf.P = np.diag([1e6, 100.0, 1e6, 100.0])
+        idx = (0, 2) if pos else (1, 3)
+        for k, j in enumerate(idx):
+            self.kf.x[j, 0] = z[k]
+            self.kf.P[j, j] = var
+        self.t = t
+        self.t_update = t
+        self.t_pos = t if pos else -math.inf
+        self.t_vel = -math.inf if pos else t
+        self.reject_since = {True: None, False: None}
+
+    def update(self, t: float, z: tuple[float, float], pos: bool, var: float) -> str:
+        cfg = self.cfg
+        zz = np.array([[z[0]], [z[1]]])
+        if self.t is None or t - self.t_update > cfg.reinit_after_s or (pos and self.t_pos == -math.inf):
+            if self.t is None or not pos or t - self.t_update > cfg.reinit_after_s:
+                self._init(t, zz[:, 0], pos, var)
+                return "init"
+            # first position after velocities only: take it as it is
+            self.kf.x[0, 0], self.kf.x[2, 0] = z
+            self.kf.P[0, 0] = self.kf.P[2, 2] = var
+            self.t_pos = t
+            return "init"
+        dt = t - self.t
+        if dt > 0.0:
+            F, Q = self._FQ(dt)
+            self.kf.predict(F=F, Q=Q)
+            self.t = t
+        H = self._Hp if pos else self._Hv
+        R = np.eye(2) * var
+        y = zz - H @ self.kf.x
+        S = H @ self.kf.P @ H.T + R
+        d2 = float((y.T @ np.linalg.solve(S, y))[0, 0])
+        if d2 > self._gate:
+            since = self.reject_since[pos]
+            if since is None:
+                self.reject_since[pos] = t
+            elif t - since >= cfg.gate_reset_s:
+                if pos:
+                    self._init(t, zz[:, 0], pos, var)
+                else:  # velocity re-initialised, position kept
+                    self.kf.x[1, 0], self.kf.x[3, 0] = z
+                    self.kf.P[1, 1] = self.kf.P[3, 3] = var
+                    self.reject_since[pos] = None
+                return "init"
+            return "rejected"
+        self.reject_since[pos] = None
+        self.kf.update(zz, R=R, H=H)
+        self.t_update = t
+        if pos:
+            self.t_pos = t
+        else:
+            self.t_vel = t
+        return "ok"
+
+    def peek(self, t: float) -> list[float]:
+        dt = t - self.t
+        x = self.kf.x[:, 0]
+        if dt <= 0.0:
+            return [float(v) for v in x]
+        return [float(x[0] + x[1] * dt), float(x[1]), float(x[2] + x[3] * dt), float(x[3])]
+
+
+class PreFilter:
+    """Measurements in, ShipState at ``rate_hz`` out. See the module docstring."""
+
+    def __init__(self, cfg: PreFilterConfig | None = None) -> None:
+        self.cfg = cfg or PreFilterConfig()
+        self.h_s = 1.0 / self.cfg.rate_hz
+        self.health = Health("prefilter", self.cfg.health)
+        self.sources = SourceSelector(self.cfg.stale_s)
+        self.frame: LocalFrame | None = None
+        if self.cfg.origin_lat_deg is not None and self.cfg.origin_lon_deg is not None:
+            self.frame = LocalFrame(self.cfg.origin_lat_deg, self.cfg.origin_lon_deg)
+        self._buf: list[tuple[float, int, Measurement]] = []
+        self._seq = 0
+        self._t_max: float | None = None     # newest measurement time seen
+        self._k: int | None = None           # next grid index
+        self._t_done = -math.inf             # last emitted grid instant
+        self.accepted: dict[str, int] = {}
+        self.rejected: dict[str, int] = {}
+        self.missing: dict[str, int] = {}
+        self._ever_valid: set[str] = set()
+        self.states_out = 0
+        self._reset_filters()
+
+    # -- set-up ------------------------------------------------------------------------------
+    def _reset_filters(self) -> None:
+        c = self.cfg
+        self.heading = _Chain(3, c.heading_jerk_psd, (10.0, (5 * DEG) ** 2, (1 * DEG) ** 2), c.gate_prob, angle=True)
+        self.roll = _Chain(3, c.roll_jerk_psd, (1.0, (5 * DEG) ** 2, (5 * DEG) ** 2), c.gate_prob)
+        self.u = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob)
+        self.v = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob)
+        self.pos = _CV2D(c)
+        self.held: dict[tuple[str, int], tuple[float, tuple[float, ...]]] = {}
+        self.sources.reset()
+
+    # -- input -------------------------------------------------------------------------------
+    def add(self, m: Measurement) -> None:
+        """Validate the measurement's time and buffer it for the next ``poll``."""
+        t = m.t_s
+        if not math.isfinite(t):
+            self.health.bad("bad_time", 0.0, m)
+            return
+        if self._t_max is not None and t < self._t_max - self.cfg.clock_jump_s:
+            self.health.bad("clock_backwards", t, m)
+            self._restart()
+        elif t <= self._t_done:
+            self.health.bad("late", t, m)
+            return
+        if self._t_max is None or t > self._t_max:
+            self._t_max = t
+        item = (t, self._seq, m)
+        self._seq += 1
+        if self._buf and t < self._buf[-1][0]:
+            bisect.insort(self._buf, item)
+        else:
+            self._buf.append(item)
+
+    def _restart(self) -> None:
+        """New time base: drop everything time-dependent (counters are kept)."""
+        self.health.count("dropped_on_restart", len(self._buf))
+        self._buf.clear()
+        self._t_max = None
+        self._k = None
+        self._t_done = -math.inf
+        self._reset_filters()
+
+    # -- output ------------------------------------------------------------------------------
+    def poll(self, t_now_s: float) -> list[ShipState]:
+        """Emit the state at every grid instant k*h <= t_now - hold_back (never twice)."""
+        out: list[ShipState] = []
+        t_now = t_now_s - self.cfg.hold_back_s
+        h = self.h_s
+        if self._k is None:
+            if not self._buf:
+                return out
+            self._k = math.ceil(self._buf[0][0] / h)
+        buf = self._buf
+        i = 0
+        while True:
+            g = self._k * h
+            if g > t_now:
+                break
+            nxt = buf[i][0] if i < len(buf) else t_now
+            if nxt - g > self.cfg.clock_jump_s:
+                # time jumped forward (in the data, or between two polls): restart there
+                # instead of emitting every grid instant of the gap
+                self.health.bad("clock_jump_forward", nxt, buf[i][2] if i < len(buf) else t_now)
+                self._reset_filters()
+                self._k = math.ceil(nxt / h)
+                continue
+            while i < len(buf) and buf[i][0] <= g:
+                self._process(buf[i][2])
+                i += 1
+            out.append(self._state(g))
+            self._t_done = g
+            self._k += 1
+        del buf[:i]
+        self.states_out += len(out)
+        return out
+
+    # -- processing --------------------------------------------------------------------------
+    def _count(self, d: dict[str, int], kind: str) -> None:
+        d[kind] = d.get(kind, 0) + 1
+
+    def _process(self, m: Measurement) -> None:
+        c = self.cfg
+        kind, t = m.kind, m.t_s
+        vals = m.values
+        if not all(math.isfinite(v) for v in vals):
+            self._count(self.rejected, kind)
+            self.health.bad("non_finite", t, m)
+            return
+        if kind == Kind.HEADING:
+            if self.sources.offer("heading", kind, m.source, t):
+                self._chain(self.heading, t, 0, vals[0], c.heading_std_rad ** 2, kind, m)
+        elif kind == Kind.YAW_RATE:
+            if abs(vals[0]) > c.max_yaw_rate_radps:
+                return self._range(m)
+            if self.sources.offer("yaw_rate", kind, m.source, t):
+                self._chain(self.heading, t, 1, vals[0], c.yaw_rate_std_radps ** 2, kind, m)
+        elif kind == Kind.ROLL:
+            if abs(vals[0]) > math.pi / 2:
+                return self._range(m)
+            if self.sources.offer("roll", kind, m.source, t):
+                self._chain(self.roll, t, 0, vals[0], c.roll_std_rad ** 2, kind, m)
+        elif kind == Kind.ROLL_RATE:
+            if abs(vals[0]) > c.max_roll_rate_radps:
+                return self._range(m)
+            if self.sources.offer("roll_rate", kind, m.source, t):
+                self._chain(self.roll, t, 1, vals[0], c.roll_rate_std_radps ** 2, kind, m)
+        elif kind in (Kind.RUDDER, Kind.RUDDER_ORDER):
+            if abs(vals[0]) > c.max_rudder_rad:
+                return self._range(m)
+            self._hold(m, (kind, m.index))
+        elif kind == Kind.SHAFT_RPM:
+            if abs(vals[0]) > c.max_rpm:
+                return self._range(m)
+            self._hold(m, (kind, m.index))
+        elif kind == Kind.POSITION:
+            if self.sources.offer("position", kind, m.source, t):
+                if self.frame is None:
+                    self.frame = LocalFrame(vals[0], vals[1])
+                n, e = self.frame.to_ned(vals[0], vals[1])
+                self._pos(t, (n, e), True, c.position_std_m ** 2, kind, m)
+        elif kind in (Kind.V_GROUND_NED, Kind.SOG_COG):
+            if kind == Kind.SOG_COG:
+                if not 0.0 <= vals[0] <= c.max_speed_mps:
+                    return self._range(m)
+                vn, ve = vals[0] * math.cos(vals[1]), vals[0] * math.sin(vals[1])
+                rank = 1
+            else:
+                vn, ve = vals
+                if math.hypot(vn, ve) > c.max_speed_mps:
+                    return self._range(m)
+                rank = 0
+            if self.sources.offer("v_ground", kind, m.source, t, kind_rank=rank):
+                self._pos(t, (vn, ve), False, c.vel_ground_std_mps ** 2, kind, m)
+            if kind == Kind.SOG_COG and self.sources.offer("u", kind, m.source, t, kind_rank=2):
+                # surge from SOG: only when no water-speed log is active (fall-back)
+                self._chain(self.u, t, 0, vals[0], c.speed_std_mps ** 2 * 25.0, kind, m)
+        elif kind == Kind.V_WATER_BODY:
+            if abs(vals[0]) > c.max_speed_mps or abs(vals[1]) > c.max_speed_mps:
+                return self._range(m)
+            if self.sources.offer("u", kind, m.source, t, kind_rank=0):
+                self._chain(self.u, t, 0, vals[0], c.speed_std_mps ** 2, kind, m)
+            if self.sources.offer("v", kind, m.source, t):
+                self._chain(self.v, t, 0, vals[1], c.speed_std_mps ** 2, kind, m)
+        elif kind == Kind.WATER_SPEED:
+            if abs(vals[0]) > c.max_speed_mps:
+                return self._range(m)
+            if self.sources.offer("u", kind, m.source, t, kind_rank=1):
+                self._chain(self.u, t, 0, vals[0], c.speed_std_mps ** 2, kind, m)
+        elif kind in (Kind.WIND_REL, Kind.CURRENT):
+            if self.sources.offer(kind, kind, m.source, t):
+                self.held[(kind, 0)] = (t, vals)
+                self._count(self.accepted, kind)
+        else:
+            self._count(self.accepted, "unused:" + kind)
+
+    def _range(self, m: Measurement) -> None:
+        self._count(self.rejected, m.kind)
+        self.health.bad("out_of_range:" + m.kind, m.t_s, m)
+
+    def _hold(self, m: Measurement, key: tuple[str, int]) -> None:
+        if self.sources.offer(key, m.kind, m.source, m.t_s):
+            self.held[key] = (m.t_s, m.values)
+            self._count(self.accepted, m.kind)
+
+    def _chain(self, ch: _Chain, t, i, z, var, kind, m) -> None:
+        r = ch.update(t, i, z, var, self.cfg.gate_reset_s, self.cfg.reinit_after_s,
+                      self.sources.switched)
+        if r == "rejected":
+            self._count(self.rejected, kind)
+            self.health.bad("gate_rejected:" + kind, t, m)
+        else:
+            self._count(self.accepted, kind)
+            if r == "init" and ch.t_update != -math.inf:
+                self.health.count("filter_init:" + kind)
+
+    def _pos(self, t, z, pos, var, kind, m) -> None:
+        r = self.pos.update(t, z, pos, var)
+        if r == "rejected":
+            self._count(self.rejected, kind)
+            self.health.bad("gate_rejected:" + kind, t, m)
+        else:
+            self._count(self.accepted, kind)
+            if r == "init":
+                self.health.count("filter_init:" + kind)
+
+    # -- state at a grid instant -------------------------------------------------------------
+    def _fresh(self, t_last: float, t: float, name: str) -> bool:
+        return t - t_last <= self.cfg.stale_s.get(name, 2.0)
+
+    def _state(self, g: float) -> ShipState:
+        c = self.cfg
+        st = self.cfg.stale_s
+        f: dict[str, object] = {}
+        valid: set[str] = set()
+        rstd2 = c.rate_valid_std_radps ** 2
+        # heading / yaw rate
+        hd = self.heading
+        if hd.t is not None:
+            x, var = hd.peek(g)
+            f["psi_rad"] = wrap_2pi(x[0])
+            f["r_radps"] = x[1]
+            if g - hd.t_obs[0] <= st["heading"]:
+                valid.add("psi_rad")
+            if (g - hd.t_obs[1] <= st["yaw_rate"] or g - hd.t_obs[0] <= st["heading"]) and var[1] < rstd2:
+                valid.add("r_radps")
+        ro = self.roll
+        if ro.t is not None:
+            x, var = ro.peek(g)
+            f["phi_rad"] = x[0]
+            f["p_radps"] = x[1]
+            if g - ro.t_obs[0] <= st["roll"]:
+                valid.add("phi_rad")
+            if (g - ro.t_obs[1] <= st["roll_rate"] or g - ro.t_obs[0] <= st["roll"]) and var[1] < rstd2:
+                valid.add("p_radps")
+        for ch, name in ((self.u, "u_mps"), (self.v, "v_mps")):
+            if ch.t is not None:
+                x, _ = ch.peek(g)
+                f[name] = x[0]
+                if g - ch.t_obs[0] <= st[name[0]]:
+                    valid.add(name)
+        # position / ground velocity
+        p = self.pos
+        if p.t is not None:
+            n, vn, e, ve = p.peek(g)
+            f["vn_mps"], f["ve_mps"] = vn, ve
+            sog = math.hypot(vn, ve)
+            f["sog_mps"] = sog
+            f["cog_rad"] = wrap_2pi(math.atan2(ve, vn))
+            if g - p.t_vel <= st["sog_cog"] or (g - p.t_pos <= st["position"] and p.kf.P[1, 1] < 0.25):
+                valid.update(("vn_mps", "ve_mps", "sog_mps"))
+                if sog > 0.2:  # course is noise at rest
+                    valid.add("cog_rad")
+            if p.t_pos > -math.inf and self.frame is not None:
+                f["north_m"], f["east_m"] = n, e
+                f["lat_deg"], f["lon_deg"] = self.frame.to_latlon(n, e)
+                if g - p.t_pos <= st["position"]:
+                    valid.update(("north_m", "east_m", "lat_deg", "lon_deg"))
+        # rudders and shafts: superposition (DESIGN.md sec. 2, eq. 2.1-2.2)
+        rud = sorted((k[1], v) for k, v in self.held.items() if k[0] == Kind.RUDDER)
+        if rud:
+            ds = tuple(v[1][0] for _, v in rud)
+            f["rudders_rad"] = ds
+            f["delta_rad"] = sum(ds)
+            f["delta_sq_rad2"] = sum(d * d for d in ds)
+            if all(g - v[0] <= st["rudder"] for _, v in rud):
+                valid.update(("delta_rad", "delta_sq_rad2"))
+        rud_idx = {i for i, _ in rud}
+        orders = sorted((k[1], v) for k, v in self.held.items() if k[0] == Kind.RUDDER_ORDER
+                        and (not rud_idx or k[1] in rud_idx))
+        if orders:
+            f["delta_order_rad"] = sum(v[1][0] for _, v in orders)
+            if all(g - v[0] <= st["rudder_order"] for _, v in orders):
+                valid.add("delta_order_rad")
+        sh = sorted((k[1], v) for k, v in self.held.items() if k[0] == Kind.SHAFT_RPM)
+        if sh:
+            ns = tuple(v[1][0] for _, v in sh)
+            f["shafts_rpm"] = ns
+            f["n_rpm"] = sum(ns) / len(ns)
+            f["n_abs_n_rpm2"] = sum(n * abs(n) for n in ns)
+            if all(g - v[0] <= st["shaft_rpm"] for _, v in sh):
+                valid.update(("n_rpm", "n_abs_n_rpm2"))
+        w = self.held.get((Kind.WIND_REL, 0))
+        if w is not None:
+            f["wind_rel_speed_mps"], f["wind_rel_angle_rad"] = w[1]
+            if g - w[0] <= st["wind_rel"]:
+                valid.update(("wind_rel_speed_mps", "wind_rel_angle_rad"))
+        cu = self.held.get((Kind.CURRENT, 0))
+        if cu is not None:
+            f["current_n_mps"], f["current_e_mps"] = cu[1]
+            if g - cu[0] <= st["current"]:
+                valid.update(("current_n_mps", "current_e_mps"))
+        # missing-input accounting: a state seen valid before and not valid now
+        self._ever_valid |= valid
+        for name in self._ever_valid - valid:
+            self.missing[name] = self.missing.get(name, 0) + 1
+        return ShipState(t_s=g, valid=frozenset(valid), **f)
+
+    # -- status ------------------------------------------------------------------------------
+    def status(self) -> dict:
+        return {
+            "t_last_state_s": self._t_done if self._t_done > -math.inf else None,
+            "states_out": self.states_out,
+            "buffered": len(self._buf),
+            "accepted": dict(sorted(self.accepted.items())),
+            "rejected": dict(sorted(self.rejected.items())),
+            "missing": dict(sorted(self.missing.items())),
+            "events": self.health.snapshot(),
+            "sources": self.sources.status(),
+        }
+
+
+__all__ = ["PreFilter", "PreFilterConfig"]

@@ -1,0 +1,199 @@
+"""MAVLink advisory output: a pure encoder, no I/O (issue 6; protocols.md sec. 2.2-2.4;
+layout in docs/outputs.md).
+
+The companion never commands the vessel; it only publishes:
+
+- HEARTBEAT: type ONBOARD_CONTROLLER (18), autopilot INVALID (8), state ACTIVE, sent with the
+  vehicle's sysid and compid 191 (MAV_COMP_ID_ONBOARD_COMPUTER). (sysid, compid) = (1, 1) is the
+  autopilot's own address: ArduPilot treats such packets as loopback and drops them, and a GCS
+  would take them for the autopilot, so the encoder refuses it.
+- DEBUG_FLOAT_ARRAY "PREDPATH" (MAVLink 2 only, exactly 58 floats): the predicted path as
+  north/east offsets from a start position carried as float32 hi + lo parts (no float32 loss);
+  layout ``PREDPATH_LAYOUT`` below, decoder in ``companion.formats.predpath_decode``.
+- NAMED_VALUE_FLOAT: ROLLMAX_P, ROLLMAX_S (deg, magnitudes), CUR_SET (deg true), CUR_DRIFT (kn),
+  CUR_MODE (0 none, 1 doppler, 2 observer, 3 sensor), MODEL_ST (model code, see MODEL_CODES;
+  negative when the prediction is not valid).
+- STATUSTEXT on state changes only (model usable / lost, inputs lost / back, current mode).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+from companion.core.geo import LocalFrame
+from companion.core.mav import COMPANION_COMPID, make_mav, mavlink
+from companion.formats.predictions import Prediction
+
+PREDPATH_NAME = b"PREDPATH"
+PREDPATH_VERSION = 1
+N_FLOATS = 58
+HEADER = 22            # floats 0..21
+N_POINTS = 12          # points at k * step, k = 1..12, three floats each: 22..57
+MODEL_CODES = {"none": 0, "model": 1, "dr": 2, "ctrv": 3}
+CURRENT_MODES = {"none": 0, "doppler": 1, "observer": 2, "sensor": 3}
+
+# index -> meaning (documentation, also used by the decoder's tests)
+PREDPATH_LAYOUT = {
+    0: "start lat hi (float32(lat_deg))", 1: "start lat lo (lat_deg - hi)",
+    2: "start lon hi", 3: "start lon lo",
+    4: "start heading deg [0,360)", 5: "start roll deg (+ stbd)",
+    6: "step s between points", 7: "number of points (12)",
+    8: "end heading deg", 9: "horizon s",
+    10: "max roll port deg (>= 0)", 11: "max roll stbd deg (>= 0)",
+    12: "model code (0 none, 1 identified model, 2 dr, 3 ctrv)", 13: "valid (1/0)",
+    14: "current set deg true (nan unknown)", 15: "current drift kn (nan unknown)",
+    16: "layout version (1)", 17: "current mode (0 none 1 doppler 2 observer 3 sensor)",
+    18: "reserved 0", 19: "reserved 0", 20: "reserved 0", 21: "reserved 0",
+    22: "point 1 north m", 23: "point 1 east m", 24: "point 1 heading deg",
+    # ... point k at 22 + 3 (k - 1): north m, east m, heading deg, at t = k * step
+}
+
+
+def model_code(name: str) -> int:
+    return MODEL_CODES.get(name, 1)  # any other name is an identified/true model
+
+
+def f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def split_f32(x: float) -> tuple[float, float]:
+    """x = hi + lo with both float32: the residual's own float32 error is ~1e-13 deg."""
+    hi = f32(x)
+    return hi, f32(x - hi)
+
+
+def resample_path(p: Prediction, n_points: int = N_POINTS) -> tuple[float, list[tuple[float, float, float]]]:
+    """(step_s, [(north_m, east_m, heading_deg)] at k * step, k = 1..n) from the prediction's
+    track (linear interpolation, heading unwrapped)."""
+    pts = p.path
+    horizon = pts[-1][0]
+    step = horizon / n_points
+    frame = LocalFrame(p.lat, p.lon)
+    ned = [frame.to_ned(la, lo) for (_, la, lo, _, _) in pts]
+    hdg = [pts[0][3]]
+    for q in pts[1:]:
+        hdg.append(hdg[-1] + ((q[3] - hdg[-1] + 180.0) % 360.0 - 180.0))
+    out = []
+    j = 0
+    for k in range(1, n_points + 1):
+        t = k * step
+        while j < len(pts) - 2 and pts[j + 1][0] < t:
+            j += 1
+        t0, t1 = pts[j][0], pts[j + 1][0]
+        w = 0.0 if t1 <= t0 else min(max((t - t0) / (t1 - t0), 0.0), 1.0)
+        n = ned[j][0] + w * (ned[j + 1][0] - ned[j][0])
+        e = ned[j][1] + w * (ned[j + 1][1] - ned[j][1])
+        h = (hdg[j] + w * (hdg[j + 1] - hdg[j])) % 360.0
+        out.append((n, e, h))
+    return step, out
+
+
+def predpath_floats(p: Prediction) -> list[float]:
+    """The 58 floats of PREDPATH for ``p`` (layout PREDPATH_LAYOUT)."""
+    d = [0.0] * N_FLOATS
+    d[0], d[1] = split_f32(p.lat)
+    d[2], d[3] = split_f32(p.lon)
+    d[4] = p.heading_deg
+    d[5] = p.roll_deg
+    step, pts = resample_path(p)
+    d[6] = step
+    d[7] = float(len(pts))
+    d[8] = p.end_heading_deg
+    d[9] = p.path[-1][0]
+    d[10] = p.max_roll_port_deg
+    d[11] = p.max_roll_stbd_deg
+    d[12] = float(model_code(p.model))
+    d[13] = 1.0 if p.valid else 0.0
+    d[14] = p.current_set_deg
+    d[15] = p.current_drift_kn
+    d[16] = float(PREDPATH_VERSION)
+    d[17] = float(CURRENT_MODES.get(p.current_mode, 0))
+    for k, (n, e, h) in enumerate(pts):
+        i = HEADER + 3 * k
+        d[i], d[i + 1], d[i + 2] = n, e, h
+    return d
+
+
+@dataclass
+class AdvisoryConfig:
+    sysid: int = 1                    # the vehicle's system id
+    compid: int = COMPANION_COMPID    # 191
+
+
+class AdvisoryEncoder:
+    """Builds the advisory MAVLink messages; ``pack`` turns one into wire bytes (MAVLink 2)."""
+
+    def __init__(self, cfg: AdvisoryConfig | None = None) -> None:
+        self.cfg = cfg or AdvisoryConfig()
+        s, c = self.cfg.sysid, self.cfg.compid
+        if (s, c) == (1, 1):
+            raise ValueError("refusing to send as (sysid, compid) = (1, 1): that is the autopilot's "
+                             "own address (ArduPilot drops it as loopback); use compid 191")
+        if not (1 <= s <= 255 and 1 <= c <= 255):
+            raise ValueError(f"sysid/compid must be 1..255, got ({s}, {c})")
+        self.mav = make_mav(s, c)
+        self._seq = 0
+        self._last: dict[str, object] = {}
+
+    def pack(self, msg) -> bytes:
+        return msg.pack(self.mav)
+
+    def heartbeat(self):
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink.MAV_STATE_ACTIVE, 3)
+
+    def named_float(self, name: str, value: float, time_boot_ms: int):
+        b = name.encode("ascii")
+        if len(b) > 10:
+            raise ValueError(f"NAMED_VALUE_FLOAT name {name!r} longer than 10 bytes")
+        return mavlink.MAVLink_named_value_float_message(int(time_boot_ms) & 0xFFFFFFFF, b, float(value))
+
+    def status_text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO):
+        b = text.encode("ascii", "replace")[:50]
+        return mavlink.MAVLink_statustext_message(severity, b)
+
+    def predpath(self, p: Prediction):
+        """DEBUG_FLOAT_ARRAY PREDPATH; time_usec = start-state time (input time base) in us,
+        array_id = a sequence number (mod 65536) so a display can see drops."""
+        t_us = int(round(p.t * 1e6)) if math.isfinite(p.t) and p.t >= 0 else 0
+        msg = mavlink.MAVLink_debug_float_array_message(t_us, PREDPATH_NAME, self._seq & 0xFFFF,
+                                                        predpath_floats(p))
+        self._seq += 1
+        return msg
+
+    def prediction_messages(self, p: Prediction, time_boot_ms: int) -> list:
+        """PREDPATH + the NAMED_VALUE_FLOATs for one prediction."""
+        code = float(model_code(p.model))
+        return [
+            self.predpath(p),
+            self.named_float("ROLLMAX_P", p.max_roll_port_deg, time_boot_ms),
+            self.named_float("ROLLMAX_S", p.max_roll_stbd_deg, time_boot_ms),
+            self.named_float("CUR_SET", p.current_set_deg, time_boot_ms),
+            self.named_float("CUR_DRIFT", p.current_drift_kn, time_boot_ms),
+            self.named_float("CUR_MODE", float(CURRENT_MODES.get(p.current_mode, 0)), time_boot_ms),
+            self.named_float("MODEL_ST", code if p.valid else -code, time_boot_ms),
+        ]
+
+    def transitions(self, p: Prediction) -> list:
+        """STATUSTEXT for what changed since the previous prediction (nothing the first time
+        except the initial state)."""
+        out = []
+        now = {"usable": p.model_usable and model_code(p.model) not in (2, 3),
+               "inputs": p.inputs_valid, "cmode": p.current_mode}
+        last = self._last
+        if last.get("usable") != now["usable"]:
+            out.append(self.status_text("PRED: model converged, using identified model"
+                                        if now["usable"] else f"PRED: model not usable, fallback {p.model}",
+                                        mavlink.MAV_SEVERITY_INFO if now["usable"] else mavlink.MAV_SEVERITY_WARNING))
+        if last.get("inputs") != now["inputs"]:
+            out.append(self.status_text("PRED: sensor inputs valid" if now["inputs"]
+                                        else "PRED: sensor lost, prediction invalid",
+                                        mavlink.MAV_SEVERITY_INFO if now["inputs"] else mavlink.MAV_SEVERITY_WARNING))
+        if last.get("cmode") != now["cmode"]:
+            out.append(self.status_text(f"PRED: current mode {now['cmode']}"))
+        self._last = now
+        return out

@@ -1,0 +1,113 @@
+"""The companion's ``--tlog``: every MAVLink message in and out plus every received NMEA line,
+so the tlog alone replays a session (issue 4 "Logging and replay"); and the raw NMEA capture
+with receive timestamps (companion.formats.nmea_log formats).
+
+NMEA lines in the tlog — documented encoding, one TUNNEL (id 385) message per line:
+
+- ``payload_type`` = :data:`TUNNEL_NMEA` (32800, a "local experiment" code > 32767 as the
+  MAVLink spec allows) for a complete line, :data:`TUNNEL_NMEA_CONT` (32801) for a leading
+  chunk of a line longer than 128 bytes (the next TUNNEL record continues it);
+- ``payload`` = the line's bytes as received, without CR LF; ``payload_length`` their count;
+- ``target_system`` = 0, ``target_component`` = the NMEA source index (``nmea<k>``);
+- sent as the companion itself (sysid, compid 191), tlog time = receive time (UNIX s).
+
+A TUNNEL with ``payload_type`` :data:`TUNNEL_TICK` (32802, empty payload) marks an instant at
+which the live loop, hearing nothing, advanced the estimator clock (so stale sensors are
+flagged); replay advances at the same instants. These records only ever go to the log, never
+on a link. Messages we send are logged with
+link bits 3, as MAVProxy does. The writer is :class:`companion.formats.tlog.TlogWriter` (one write per
+record, unbuffered: a crash loses nothing already written).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TextIO
+
+from companion.core.mav import COMPANION_COMPID, make_mav, mavlink
+from companion.formats.nmea_log import format_signalk, format_tag_block
+from companion.formats.tlog import TlogWriter
+
+TUNNEL_NMEA = 32800
+TUNNEL_NMEA_CONT = 32801
+TUNNEL_TICK = 32802  # no payload: the live loop advanced the estimator clock with no input
+OUT_LINK = 3
+
+
+def tunnel_nmea_messages(line: bytes, source_index: int) -> list:
+    """TUNNEL messages that carry one NMEA line (see the module docstring)."""
+    raw = line.rstrip(b"\r\n")
+    chunks = [raw[i:i + 128] for i in range(0, len(raw), 128)] or [b""]
+    out = []
+    for k, c in enumerate(chunks):
+        ptype = TUNNEL_NMEA if k == len(chunks) - 1 else TUNNEL_NMEA_CONT
+        out.append(mavlink.MAVLink_tunnel_message(0, source_index & 0xFF, ptype, len(c),
+                                                  list(c.ljust(128, b"\0"))))
+    return out
+
+
+class Recorder:
+    """tlog (MAVLink in/out + NMEA as TUNNEL) and optional raw NMEA capture."""
+
+    def __init__(self, tlog_path: str | Path | None, nmea_path: str | Path | None = None,
+                 nmea_format: str = "tag", sysid: int = 1, append: bool = False) -> None:
+        if nmea_format not in ("tag", "signalk"):
+            raise ValueError(f"unknown NMEA log format {nmea_format!r}: use 'tag' or 'signalk'")
+        self._tlog = TlogWriter(tlog_path, append=append) if tlog_path else None
+        self._mav = make_mav(sysid, COMPANION_COMPID)
+        self._fmt = format_tag_block if nmea_format == "tag" else format_signalk
+        self._nmea: TextIO | None = None
+        if nmea_path:
+            p = Path(nmea_path)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            self._nmea = open(p, "a" if append else "w", encoding="ascii", errors="replace",
+                              newline="\n", buffering=1)  # line buffered: one record per line
+        self.records = 0
+
+    def mavlink_in(self, unix_s: float, msg_or_bytes, link: int = 0) -> None:
+        """A received MAVLink message (pymavlink message or its raw packet bytes)."""
+        if self._tlog is None:
+            return
+        buf = msg_or_bytes if isinstance(msg_or_bytes, (bytes, bytearray)) else msg_or_bytes.get_msgbuf()
+        self._tlog.write_packet(unix_s, bytes(buf), link & 3)
+        self.records += 1
+
+    def mavlink_out(self, unix_s: float, packet: bytes) -> None:
+        if self._tlog is not None:
+            self._tlog.write_packet(unix_s, packet, OUT_LINK)
+            self.records += 1
+
+    def nmea(self, unix_s: float, line: str | bytes, source_index: int = 0) -> None:
+        """A received NMEA line: into the tlog as TUNNEL and into the raw capture."""
+        raw = line.encode("ascii", "replace") if isinstance(line, str) else bytes(line)
+        if self._tlog is not None:
+            for m in tunnel_nmea_messages(raw, source_index):
+                self._tlog.write_msg(unix_s, m, self._mav, link=0)
+                self.records += 1
+        if self._nmea is not None:
+            text = raw.decode("ascii", "replace").strip()
+            if text:
+                self._nmea.write(self._fmt(text, unix_s) + "\n")
+
+    def tick(self, unix_s: float) -> None:
+        """The live loop advanced the clock with no input (see TUNNEL_TICK)."""
+        if self._tlog is not None:
+            m = mavlink.MAVLink_tunnel_message(0, 0, TUNNEL_TICK, 0, [0] * 128)
+            self._tlog.write_msg(unix_s, m, self._mav, link=0)
+            self.records += 1
+
+    def close(self) -> None:
+        if self._tlog is not None:
+            self._tlog.close()
+        if self._nmea is not None:
+            self._nmea.close()
+            self._nmea = None
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+__all__ = ["OUT_LINK", "Recorder", "TUNNEL_NMEA", "TUNNEL_NMEA_CONT", "tunnel_nmea_messages"]

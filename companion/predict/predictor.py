@@ -1,0 +1,466 @@
+"""Two-minute path and max-roll prediction (thesis sec. IV.C, eq. 4.15-4.19; DESIGN.md sec. 7).
+
+``Predictor.predict(state, model, current)`` integrates a ``PredictionModel`` open loop from the
+present state with the present orders held:
+
+- first step with the ELS noise terms (``first=True``, eq. 4.15-4.17), later steps without them
+  but with the bias terms (eq. 4.18-4.19);
+- kinematics (sec. IV.C): north' = u cos psi - v cos phi sin psi + Vc_n,
+  east' = u sin psi + v cos phi cos psi + Vc_e, psi' = r cos phi, phi' = p. The cos phi factors
+  are the containership's own kinematics (containership.md 1.5); they turn the thesis' form
+  (phi = 0) into the exact horizontal projection and cost < 1 % in a 4 deg heel. Switch them off
+  with ``roll_kinematics=False``. Heading, roll and position are integrated with the trapezoid
+  rule between the model's discrete states (the model itself is ZOH-discrete at ``h_s``);
+- rudder: where the rudder order is known (``ShipState.delta_order_rad`` finite) the rudder is
+  moved toward the order, rate limited at the rate the rudder has been seen to move (estimated
+  from recent rudder samples by ``RudderRateEstimator``; 5 deg/s until it has seen a move) with a
+  first-order servo lag of ``rudder_servo_tc_s`` inside the rate limit. The thesis' worst
+  predictions came just after a helm order (sec. V.G.2) because the rudder was frozen where it
+  was. Shaft speed likewise moves toward ``n_order_rpm`` with a first-order lag;
+- the maximum port and starboard roll over the horizon and the end heading are recorded;
+- prime-I models (``prime_I``, the identifier's snapshot): the surge step runs first and the
+  new prime state is converted back at the new speed (``prime_speed_update``): the regression
+  estimated x' = (v/U, pL/U, rL/U), so a held r' is a held turning radius L/r' while the ship
+  slows in a turn (converting at the old speed inflated v and r by U[k]/U[k+1] every step;
+  bench: 5.7 -> 5.3 m median at 120 s);
+- the published roll is the true roll: the model runs in the roll sensor's frame (its bias
+  terms absorb a sensor offset), so the identified roll bias (sec. V.E.2) is removed from the
+  track and the max-roll figures (``correct_roll_bias``; bench "biases": 2.0 -> 0.5 deg);
+- without a valid thrust input n|n| the surge is held (eq. 2.6 without it would stop the ship).
+
+Baselines, selectable and used as the fall-back while the model is not usable (DESIGN.md 7b):
+``dr`` (dead reckoning on the instantaneous ground velocity vector, what chart plotters draw) and
+``ctrv`` (constant turn rate and speed: the ground velocity vector rotating at the present yaw
+rate, today's ECDIS curved predictor). Both are closed form.
+
+The inner loop is scalar float math (no numpy) so a 120 s prediction at h = 0.2 s takes about a
+millisecond plus the model's own step cost (bench/bench_predict.py).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from companion.filter.current import CurrentEstimate
+from companion.core.geo import LocalFrame
+from companion.formats.predictions import Prediction
+from companion.core.state import PredictionModel, ShipState
+from companion.core.units import DEG, mps_to_kn
+
+PREDICTORS = ("model", "dr", "ctrv")
+
+
+@dataclass
+class PredictConfig:
+    horizon_s: float = 120.0
+    baseline_step_s: float = 0.2       # spacing of closed-form baseline points before resampling
+    track_every_s: float = 2.0         # spacing of published track points
+    predictor: str = "model"           # "model" | "dr" | "ctrv"
+    fallback: str = "ctrv"             # used while the model is not usable
+    follow_rudder_order: bool = True
+    rudder_rate_default_degps: float = 5.0   # until a rudder move has been seen
+    rudder_rate_moves: int = 5               # estimate = fastest of the last N moves
+    rudder_rate_min_move_deg: float = 4.0    # moves smaller than this do not count
+    rudder_rate_baseline_s: float = 1.0      # rate measured over this baseline (noise)
+    rudder_rate_moving_degps: float = 1.0    # slower is "not moving"
+    rudder_rate_bounds_degps: tuple[float, float] = (1.0, 20.0)
+    rudder_servo_tc_s: float = 1.0     # first-order lag inside the rate limit
+    rudder_limit_deg: float = 35.0     # per rudder; hard-over of a typical ship
+    follow_rpm_order: bool = True
+    shaft_tc_s: float = 5.0            # first-order shaft lag toward the RPM order
+    roll_kinematics: bool = True
+    first_step_noise: bool = True      # first step with the ELS noise terms (eq. 4.15-4.17)
+    prime_speed_update: bool = True    # prime-I model: v = v' U[k+1], not v' U[k] (speed loss in turns)
+    correct_roll_bias: bool = True     # publish true roll: predicted measured roll - identified bias
+
+
+class RudderRateEstimator:
+    """Rudder slew rate seen in recent rudder moves (steering-gear rate limit).
+
+    The rate is measured over a ``rudder_rate_baseline_s`` baseline (filters sensor noise); a
+    *move* is a run of samples faster than ``rudder_rate_moving_degps``. A move's peak rate
+    counts once its excursion exceeds ``rudder_rate_min_move_deg`` (small trims never reach
+    the rate limit); the estimate is the largest peak of the last ``rudder_rate_moves`` moves,
+    raised at once while a faster move is under way. Until a move has been seen it is
+    ``rudder_rate_default_degps`` (5 deg/s, the containership's gear and a typical IMO-class
+    figure: 35-to-30 deg in 28 s is about 2.3 deg/s minimum). Bounded to
+    ``rudder_rate_bounds_degps``."""
+
+    def __init__(self, cfg: PredictConfig) -> None:
+        self.cfg = cfg
+        self._hist: deque[tuple[float, float]] = deque()   # (t, delta) over the baseline
+        self._peaks: deque[float] = deque(maxlen=max(1, cfg.rudder_rate_moves))
+        self._move_peak = 0.0
+        self._move_start = math.nan
+        self._move_delta = math.nan
+        self.rate_radps = cfg.rudder_rate_default_degps * DEG
+        self.seen_move = False
+
+    def _estimate(self) -> None:
+        lo, hi = self.cfg.rudder_rate_bounds_degps
+        if self._peaks:
+            self.rate_radps = min(max(max(self._peaks), lo * DEG), hi * DEG)
+            self.seen_move = True
+
+    def update(self, t_s: float, delta_rad: float) -> None:
+        if not (math.isfinite(t_s) and math.isfinite(delta_rad)):
+            return
+        c = self.cfg
+        h = self._hist
+        h.append((t_s, delta_rad))
+        while len(h) > 2 and t_s - h[1][0] >= c.rudder_rate_baseline_s:
+            h.popleft()
+        t0, d0 = h[0]
+        if t_s - t0 < 0.5 * c.rudder_rate_baseline_s:
+            return
+        rate = abs(delta_rad - d0) / (t_s - t0)
+        big = c.rudder_rate_min_move_deg * DEG
+        if rate >= c.rudder_rate_moving_degps * DEG:
+            if not math.isfinite(self._move_start):
+                self._move_start, self._move_delta, self._move_peak = t_s, d0, 0.0
+            self._move_peak = max(self._move_peak, rate)
+            if abs(delta_rad - self._move_delta) >= big and self._move_peak > self.rate_radps:
+                self.rate_radps = min(self._move_peak, c.rudder_rate_bounds_degps[1] * DEG)
+        elif math.isfinite(self._move_start):
+            if abs(delta_rad - self._move_delta) >= big:
+                self._peaks.append(self._move_peak)
+                self._estimate()
+            self._move_start = math.nan
+
+
+class Predictor:
+    """Path / max-roll predictor. Feed every state to ``observe`` (rudder-rate estimate) and
+    call ``predict`` at the publication rate."""
+
+    def __init__(self, cfg: PredictConfig | None = None) -> None:
+        self.cfg = cfg or PredictConfig()
+        if self.cfg.predictor not in PREDICTORS or self.cfg.fallback not in ("dr", "ctrv"):
+            raise ValueError(f"unknown predictor {self.cfg.predictor!r} / fallback {self.cfg.fallback!r}")
+        self.rudder_rate = RudderRateEstimator(self.cfg)
+
+    def observe(self, state: ShipState) -> None:
+        if state.ok("delta_rad"):
+            self.rudder_rate.update(state.t_s, state.delta_rad)
+
+    # ------------------------------------------------------------------ public
+    def predict(self, state: ShipState, model: PredictionModel | None = None,
+                current: CurrentEstimate | None = None, predictor: str | None = None) -> Prediction:
+        """One prediction from ``state``. ``predictor`` overrides the configured one; the
+        model predictor falls back to ``cfg.fallback`` while ``model`` is missing or unusable."""
+        kind = predictor or self.cfg.predictor
+        if kind not in PREDICTORS:
+            raise ValueError(f"unknown predictor {kind!r}")
+        usable = model is not None and bool(getattr(model, "usable", False))
+        if kind == "model" and not usable:
+            kind = self.cfg.fallback
+        if kind == "model":
+            return self._predict_model(state, model, current)
+        return self._predict_baseline(state, kind, current)
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _current(current: CurrentEstimate | None) -> tuple[float, float, float, float, str]:
+        if current is None or not current.valid:
+            mode = current.mode if current is not None else "none"
+            return 0.0, 0.0, math.nan, math.nan, mode
+        return current.vn_mps, current.ve_mps, current.set_deg, current.drift_kn, current.mode
+
+    def _finish(self, state: ShipState, model_name: str, usable: bool, inputs_valid: bool,
+                pts: list[tuple[float, float, float, float, float]],
+                phi_min: float, phi_max: float, cur: tuple) -> Prediction:
+        """pts: (t_offset, north_m, east_m, psi_rad, phi_rad) offsets from the start."""
+        lat0, lon0 = state.lat_deg, state.lon_deg
+        have_ll = math.isfinite(lat0) and math.isfinite(lon0)
+        frame = LocalFrame(lat0, lon0) if have_ll else None
+        path = []
+        ne = []
+        for (t, n, e, psi, phi) in pts:
+            if frame is not None:
+                la, lo = frame.to_latlon(n, e)
+            else:
+                la = lo = math.nan
+            path.append((t, la, lo, math.degrees(psi) % 360.0, math.degrees(phi)))
+            ne.append((n, e))
+        _, _, set_deg, drift_kn, mode = cur
+        return Prediction(
+            t=state.t_s, lat=lat0, lon=lon0, heading_deg=path[0][3], model=model_name,
+            valid=bool(inputs_valid and usable and have_ll), path=path,
+            max_roll_port_deg=max(0.0, -math.degrees(phi_min)),
+            max_roll_stbd_deg=max(0.0, math.degrees(phi_max)),
+            current_set_deg=set_deg, current_drift_kn=drift_kn,
+            end_heading_deg=path[-1][3], horizon_s=pts[-1][0], roll_deg=path[0][4],
+            model_usable=usable, inputs_valid=bool(inputs_valid), current_mode=mode, ne_m=ne)
+
+    # ------------------------------------------------------------------ baselines
+    def _predict_baseline(self, state: ShipState, kind: str, current: CurrentEstimate | None) -> Prediction:
+        """Closed-form DR / CTRV on the GPS ground velocity (current is in it already)."""
+        c = self.cfg
+        cur = self._current(current)
+        vn, ve = state.vn_mps, state.ve_mps
+        ok = state.ok("vn_mps", "ve_mps") and state.ok("psi_rad")
+        if not (math.isfinite(vn) and math.isfinite(ve)):
+            vn = ve = 0.0
+            ok = False
+        psi = state.psi_rad if math.isfinite(state.psi_rad) else math.atan2(ve, vn)
+        phi = state.phi_rad if math.isfinite(state.phi_rad) else 0.0
+        r = state.r_radps if (kind == "ctrv" and math.isfinite(state.r_radps)) else 0.0
+        if kind == "ctrv" and not state.ok("r_radps"):
+            ok = False
+        sog = math.hypot(vn, ve)
+        chi = math.atan2(ve, vn)
+        n_pts = max(1, int(round(c.horizon_s / c.track_every_s)))
+        dt = c.horizon_s / n_pts
+        pts = []
+        for k in range(n_pts + 1):
+            t = k * dt
+            if abs(r) < 1e-9:
+                n, e = vn * t, ve * t
+            else:  # arc of a circle of radius sog/r (analytic CTRV)
+                n = sog / r * (math.sin(chi + r * t) - math.sin(chi))
+                e = sog / r * (math.cos(chi) - math.cos(chi + r * t))
+            pts.append((t, n, e, psi + r * t, phi))
+        return self._finish(state, kind, True, ok, pts, min(phi, 0.0), max(phi, 0.0), cur)
+
+    # ------------------------------------------------------------------ model
+    def _predict_model(self, state: ShipState, model: PredictionModel,
+                       current: CurrentEstimate | None) -> Prediction:
+        c = self.cfg
+        cur = self._current(current)
+        cn, ce = cur[0], cur[1]
+        h = float(model.h_s)
+        n_steps = max(1, int(round(c.horizon_s / h)))
+        every = max(1, int(round(c.track_every_s / h)))
+
+        ok = state.ok("psi_rad", "r_radps", "delta_rad")
+        u = state.u_mps
+        if not math.isfinite(u) or not state.ok("u_mps"):
+            u = current.surge_mps if (current is not None and math.isfinite(current.surge_mps)) else math.nan
+        if not math.isfinite(u):   # no water speed at all: ground speed along the heading
+            u = state.sog_mps if math.isfinite(state.sog_mps) else 0.0
+            ok = False
+        v = state.v_mps
+        if not (math.isfinite(v) and state.ok("v_mps")):
+            v = current.sway_mps if (current is not None and math.isfinite(current.sway_mps)) else math.nan
+            if not math.isfinite(v):
+                v = 0.0
+                ok = False
+        p = state.p_radps if math.isfinite(state.p_radps) else 0.0
+        phi = state.phi_rad if math.isfinite(state.phi_rad) else 0.0
+        r = state.r_radps if math.isfinite(state.r_radps) else 0.0
+        psi = state.psi_rad if math.isfinite(state.psi_rad) else 0.0
+        delta = state.delta_rad if math.isfinite(state.delta_rad) else 0.0
+        n_rud = max(1, len(state.rudders_rad))
+        dsq = state.delta_sq_rad2 if math.isfinite(state.delta_sq_rad2) else delta * delta / n_rud
+        nabs = state.n_abs_n_rpm2 if math.isfinite(state.n_abs_n_rpm2) else 0.0
+
+        # rudder toward the order (effective rudder = sum of rudders, eq. 2.1)
+        order = state.delta_order_rad
+        follow = c.follow_rudder_order and math.isfinite(order)
+        if follow:
+            lim = c.rudder_limit_deg * DEG * n_rud
+            order = min(max(order, -lim), lim)
+            max_step = self.rudder_rate.rate_radps * n_rud * h
+            lag = 1.0 - math.exp(-h / c.rudder_servo_tc_s) if c.rudder_servo_tc_s > 0 else 1.0
+        # shaft toward the order: scale the thrust input n|n| by the mean shaft's n|n|
+        n_now = state.n_rpm
+        n_ord = state.n_order_rpm
+        follow_n = (c.follow_rpm_order and math.isfinite(n_ord) and math.isfinite(n_now)
+                    and abs(n_now) > 1e-6 and n_ord != n_now)
+        if follow_n:
+            nabs_per = nabs / (n_now * abs(n_now))
+            a_n = math.exp(-h / c.shaft_tc_s) if c.shaft_tc_s > 0 else 0.0
+            n_cur = n_now
+
+        rk = c.roll_kinematics
+        cphi = math.cos(phi) if rk else 1.0
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        vn0 = u * cpsi - v * cphi * spsi + cn
+        ve0 = u * spsi + v * cphi * cpsi + ce
+        rdot0 = r * cphi
+        N = E = 0.0
+        phi_min = phi_max = phi
+        pts = [(0.0, 0.0, 0.0, psi, phi)]
+        lateral = _fast_lateral(model) or model.lateral_step
+        # prime-I models: convert the new prime state back at the new speed (see PredictConfig)
+        prime = c.prime_speed_update and bool(getattr(model, "prime_I", False))
+        noise = c.first_step_noise
+        surge = model.surge_step
+        if not state.ok("n_abs_n_rpm2") and getattr(model, "surge_kind", "") == "nonlinear":
+            surge = _hold_surge   # eq. 2.6 without the thrust input would stop the ship
+        sqrt, cos, sin = math.sqrt, math.cos, math.sin
+        for k in range(n_steps):
+            first = noise and k == 0
+            U = sqrt(u * u + v * v)
+            u1 = surge(u, v, r, dsq, nabs, first)
+            if prime:
+                v1, p1, r1 = lateral(v, p, r, phi, delta, U, first, sqrt(u1 * u1 + v * v))
+            else:
+                v1, p1, r1 = lateral(v, p, r, phi, delta, U, first)
+            phi1 = phi + 0.5 * h * (p + p1)
+            cphi1 = cos(phi1) if rk else 1.0
+            rdot1 = r1 * cphi1
+            psi1 = psi + 0.5 * h * (rdot0 + rdot1)
+            cpsi, spsi = cos(psi1), sin(psi1)
+            vn1 = u1 * cpsi - v1 * cphi1 * spsi + cn
+            ve1 = u1 * spsi + v1 * cphi1 * cpsi + ce
+            N += 0.5 * h * (vn0 + vn1)
+            E += 0.5 * h * (ve0 + ve1)
+            u, v, p, r, phi, psi = u1, v1, p1, r1, phi1, psi1
+            vn0, ve0, rdot0 = vn1, ve1, rdot1
+            if phi < phi_min:
+                phi_min = phi
+            elif phi > phi_max:
+                phi_max = phi
+            if follow:
+                d = (order - delta) * lag
+                if d > max_step:
+                    d = max_step
+                elif d < -max_step:
+                    d = -max_step
+                delta += d
+                dsq = delta * delta / n_rud  # equal rudders
+            if follow_n:
+                n_cur = n_ord + (n_cur - n_ord) * a_n
+                nabs = nabs_per * n_cur * abs(n_cur)
+            if (k + 1) % every == 0 or k + 1 == n_steps:
+                pts.append(((k + 1) * h, N, E, psi, phi))
+        name = str(getattr(model, "name", "model"))
+        # The model runs in the sensors' frame (its bias terms absorb a roll-sensor offset);
+        # publish the true roll: measured minus the identified roll bias (sec. V.E.2).
+        pb = getattr(model, "bias_roll_rad", 0.0) if c.correct_roll_bias else 0.0
+        if isinstance(pb, float) and math.isfinite(pb) and pb != 0.0:
+            pts = [(t, n, e, ps, ph - pb) for (t, n, e, ps, ph) in pts]
+            phi_min -= pb
+            phi_max -= pb
+        return self._finish(state, name, True, ok, pts, phi_min, phi_max, cur)
+
+
+def _hold_surge(u, v, r, dsq, nn, first):
+    return u
+
+
+def _fast_lateral(model):
+    """Scalar-float version of a prime-I delta-form sway-roll-yaw model's later steps
+    (companion.ident.identify.IdentifiedModel: x' += tau (A' x' + B' delta + e0' + N' t(x')),
+    tau = h U / L, x' = (v/U, pL/U, rL/U, phi), t the nonlinear steering terms); its first step
+    (ELS noise terms) stays the model's own. The identifier's numpy step costs ~14 us, this
+    ~1.5 us (plus ~0.3 us per nonlinear term): the difference between ~9 ms and ~2 ms per 120 s
+    prediction. None if the model is not of that form."""
+    try:
+        if tuple(model.states) != ("v", "p", "r", "phi") or tuple(model.outputs) != ("v", "p", "r"):
+            return None
+        A = [[float(x) for x in row] for row in model.A_p]
+        B = [float(x) for x in model.B_p]
+        E = [float(x) for x in model.e0_p]
+        h, L = float(model.h_s), float(model.length_m)
+        terms = tuple(getattr(model, "terms", ()))
+        if terms:
+            from companion.ident.identify import LATERAL_TERMS
+            fns = tuple(LATERAL_TERMS[t] for t in terms)
+            Np = [[float(x) for x in row] for row in model.N_p]
+            U0sq = float(model.u0_mps) ** 2
+    except (AttributeError, TypeError, ValueError, KeyError):
+        return None
+    if len(A) != 3 or any(len(row) != 4 for row in A) or len(B) != 3 or len(E) != 3:
+        return None
+    if terms and (len(Np) != 3 or any(len(row) != len(terms) for row in Np)):
+        return None
+    own = model.lateral_step
+    (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23) = A
+    b0, b1, b2 = B
+    e0, e1, e2 = E
+    if terms:
+        cols = tuple(zip(fns, Np[0], Np[1], Np[2]))
+
+    def step(v, p, r, phi, d, U_mps, first, U1_mps=None):
+        if first:
+            return own(v, p, r, phi, d, U_mps, first, U1_mps)
+        U = U_mps if U_mps > 1e-3 else 1e-3
+        tau = h * U / L
+        x0, x1, x2 = v / U, p * L / U, r * L / U
+        q0 = a00 * x0 + a01 * x1 + a02 * x2 + a03 * phi + b0 * d + e0
+        q1 = a10 * x0 + a11 * x1 + a12 * x2 + a13 * phi + b1 * d + e1
+        q2 = a20 * x0 + a21 * x1 + a22 * x2 + a23 * phi + b2 * d + e2
+        if terms:
+            kk = U0sq / (U * U)
+            for f, n0, n1, n2 in cols:
+                t = f(x0, x1, x2, phi, kk)
+                q0 += n0 * t
+                q1 += n1 * t
+                q2 += n2 * t
+        if U1_mps is not None and U1_mps > 1e-3:
+            U = U1_mps
+        k = U / L
+        return (x0 + tau * q0) * U, (x1 + tau * q1) * k, (x2 + tau * q2) * k
+
+    return step
+
+
+class DiscreteLinearModel:
+    """A ``PredictionModel`` from a continuous linear lateral model, discretised exactly with a
+    zero-order hold at ``h_s`` (x' = A x + B delta_R, state order v, p, r, phi as in DESIGN.md
+    sec. 4), constant surge. For tests and benches: the true linear containership of
+    containership.md sec. 2 (reordered from its v, r, p, phi) is one of these. ``bias`` is a
+    constant [v p r] term per step (eq. 4.18-4.19 keep it); there are no noise terms.
+
+    ``U0_mps`` set: A and B are taken as valid at U0 and rescaled to the step's speed U the way
+    the prime-system equation of containership.md sec. 2 scales: the v, p, r columns of A by
+    U/U0, the phi column and B by (U/U0)^2 (the Lcontainer.m scaling speed is sqrt(U0^2+v^2)).
+    Discretisations are cached per 1 mm/s of speed."""
+
+    name = "linear"
+
+    def __init__(self, A, B, h_s: float, bias=(0.0, 0.0, 0.0), U0_mps: float | None = None) -> None:
+        import numpy as np
+
+        self._A = np.asarray(A, dtype=float).reshape(4, 4)
+        self._B = np.asarray(B, dtype=float).reshape(4)
+        self.h_s = float(h_s)
+        self.bias = tuple(float(b) for b in bias)
+        self.U0_mps = U0_mps
+        self.usable = True
+        self._cache: dict[int, tuple] = {}
+        self.F, self.G = self._discretise(1.0)
+
+    def _discretise(self, k: float):
+        import numpy as np
+        from scipy.linalg import expm
+
+        A = self._A.copy()
+        B = self._B.copy()
+        if k != 1.0:
+            A[:3, :3] *= k
+            A[:3, 3] *= k * k
+            B[:3] *= k * k
+        M = np.zeros((5, 5))
+        M[:4, :4] = A
+        M[:4, 4] = B
+        Md = expm(M * self.h_s)
+        return ([[float(x) for x in Md[i, :4]] for i in range(3)], [float(Md[i, 4]) for i in range(3)])
+
+    def lateral_step(self, v, p, r, phi, delta_R_rad, U_mps, first):
+        if self.U0_mps is None:
+            F, G = self.F, self.G
+        else:
+            key = int(round(U_mps * 1000.0))
+            fg = self._cache.get(key)
+            if fg is None:
+                fg = self._cache[key] = self._discretise(key / 1000.0 / self.U0_mps)
+            F, G = fg
+        b = self.bias
+        f0, f1, f2 = F
+        return (f0[0] * v + f0[1] * p + f0[2] * r + f0[3] * phi + G[0] * delta_R_rad + b[0],
+                f1[0] * v + f1[1] * p + f1[2] * r + f1[3] * phi + G[1] * delta_R_rad + b[1],
+                f2[0] * v + f2[1] * p + f2[2] * r + f2[3] * phi + G[2] * delta_R_rad + b[2])
+
+    def surge_step(self, u, v, r, delta_sq_rad2, n_abs_n_rpm2, first):
+        return u
+
+
+def current_from(vn_mps: float, ve_mps: float, mode: str = "given") -> CurrentEstimate:
+    """A fixed, valid current (tests, benches, a current typed in by the navigator)."""
+    return CurrentEstimate(t_s=math.nan, vn_mps=vn_mps, ve_mps=ve_mps,
+                           set_deg=math.degrees(math.atan2(ve_mps, vn_mps)) % 360.0,
+                           drift_kn=mps_to_kn(math.hypot(vn_mps, ve_mps)), valid=True, mode=mode)
