@@ -1,4 +1,4 @@
-"""Prediction accuracy suite on the nonlinear containership (issue 6; DESIGN.md sec. 7b).
+"""Prediction accuracy suite on the nonlinear containership (docs/design.md sec. 7b).
 
 For every published prediction (1 Hz) after the warm-up, the 30/60/120 s point errors of the
 identified model, CTRV and DR against the simulator's held-order truth (``Simulator.fork()``

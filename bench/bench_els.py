@@ -1,5 +1,5 @@
 """Full identifier updates per second (3 ELS MISO nc=5 + nonlinear surge) on one core, and
-padasip FilterRLS per-update time on a regressor of the same size (issue 5). Prints figures."""
+padasip FilterRLS per-update time on a regressor of the same size (docs/design.md sec. 5). Prints figures."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Whole-pipeline bench (issue 7 "Must show"): simulated hours through everything the live
+"""Whole-pipeline bench: simulated hours through everything the live
 companion runs, at full speed, in one process and without sockets.
 
     sim_bridge.io.bridge.Bridge (containership + sensors -> NMEA lines, ArduPilot Rover MAVLink 2

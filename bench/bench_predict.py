@@ -1,4 +1,4 @@
-"""Time per 120 s prediction (goal < 5 ms) and state-to-MAVLink-bytes latency (issue 6).
+"""Time per 120 s prediction (goal < 5 ms) and state-to-MAVLink-bytes latency (docs/outputs.md).
 
     .venv/bin/python bench/bench_predict.py
 """

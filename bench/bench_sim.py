@@ -1,5 +1,5 @@
 """Simulator speed: simulated seconds per wall second (goal >= 500x for nonlinear RK4 0.1 s)
-and the cost of a fork + 120 s held-order path (issue 6 bench bottleneck).
+and the cost of a fork + 120 s held-order path (the bench's bottleneck).
 
     .venv/bin/python bench/bench_sim.py
 """

@@ -1,5 +1,5 @@
-"""Reduced accuracy check of the identified model's 2-minute predictions (issue 6 goals;
-DESIGN.md sec. 7b), against the simulator's held-order truth on the nonlinear containership
+"""Reduced accuracy check of the identified model's 2-minute predictions (docs/design.md
+sec. 7b), against the simulator's held-order truth on the nonlinear containership
 with a 20 deg rudder limit. The full suite and table is bench/accuracy.py; this keeps three
 short scenarios whose tolerances a wrong model fails (the thesis' linear model, 0.13 L median
 over the bench suite, fails the first two; CTRV fails all three).

@@ -1,4 +1,4 @@
-"""MAVLink advisory output and its decoder (protocols.md sec. 2.2-2.4), NMEA advisory out."""
+"""MAVLink advisory output and its decoder (docs/protocols.md sec. 2.2-2.4), NMEA advisory out."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""End to end with the real programs (issue 7 "End to end, in tests").
+"""End to end with the real programs (docs/bridge.md).
 
 ``sim-bridge`` in its own process streams NMEA 0183 over UDP *and* over a serial line (a socat
 pty pair) and speaks MAVLink 2 as an ArduPilot Rover on TCP (``tcpin``, as SITL's SERIAL1);
@@ -276,7 +276,7 @@ def test_a_dropped_autopilot_link_neither_stalls_the_nmea_nor_stays_down(tmp_pat
     """pymavlink's TCP client reconnects inside ``write`` (1 s sleeps); before app.py sent
     from its own threads, the loop stalled on every heartbeat once the autopilot had gone:
     4 predictions in 15 s instead of 14. The autopilot restarting on the same port is
-    picked up again by itself (issue 7: links that drop come back)."""
+    picked up again by itself (links that drop come back)."""
     env = child_env(tmp_path)
     procs = Procs(tmp_path, env)
     try:

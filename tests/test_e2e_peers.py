@@ -1,4 +1,4 @@
-"""End to end with third-party peers (issue 7): MAVProxy as the ground station between the
+"""End to end with third-party peers (docs/bridge.md): MAVProxy as the ground station between the
 simulated autopilot and the companion, and gpsd as the companion's NMEA source.
 
 MAVProxy (checked on 1.8.75): packets an ``--out`` client sends are forwarded to the master

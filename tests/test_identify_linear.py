@@ -1,5 +1,5 @@
 """Identification on the linear containership (thesis sec. V.A, V.E.2) against the true matrices
-of containership.md sec. 2 (state order there v, r, p, phi; ours v, p, r, phi)."""
+of docs/containership.md sec. 2 (state order there v, r, p, phi; ours v, p, r, phi)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from sim_bridge.sim.simulator import SimConfig, Simulator
 from companion.formats.truth import to_ship_state
 
 L, U0 = 175.0, 7.0
-# containership.md sec. 2, order v r p phi
+# docs/containership.md sec. 2, order v r p phi
 A_TRUE_VRP = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933],
                        [-0.000951134, -0.104688, 0.00994907, 7.51062e-07],
                        [0.00203869, -0.298553, -0.0198093, -0.0448522],
@@ -158,7 +158,7 @@ def test_on_coupled_data_simpler_models_settle():
 
 def test_parameters_do_not_drift_with_speed():
     """Prime-invariant truth: 600 s of excitation at 7 m/s, then the same at 4.5 m/s (dimensional
-    dynamics 36 % slower): the delta-form prime-I estimates stay put (DESIGN.md sec. 3)."""
+    dynamics 36 % slower): the delta-form prime-I estimates stay put (docs/design.md sec. 3)."""
     slow = [dataclasses.replace(s, t_s=s.t_s + 610.0)
             for s in decoupled_states([0, 1, 2, 3], lambda t: 4.5)]
     ident = Identifier(IdentConfig(nc=0, **THESIS))

@@ -1,5 +1,5 @@
 """NMEA 0183 parser: each sentence against values worked out by hand from the sentence
-layouts (protocols.md sec. 1.2), and the framing quirks."""
+layouts (docs/protocols.md sec. 1.2), and the framing quirks."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Path prediction (thesis sec. IV.C, eq. 4.15-4.19) against independent truth: the linear
-containership simulator's held-order paths with the true linear model of containership.md
+containership simulator's held-order paths with the true linear model of docs/containership.md
 sec. 2, analytic circles and straight lines for the kinematics and the baselines."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from companion.formats.predictions import dumps, loads, PredictionWriter, read_p
 from companion.core.state import ShipState
 from companion.core.geo import LocalFrame
 
-# containership.md sec. 2, dimensional at U0 = 7 m/s, state order v, r, p, phi
+# docs/containership.md sec. 2, dimensional at U0 = 7 m/s, state order v, r, p, phi
 A_DOC = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933],
                   [-0.000951134, -0.104688, 0.00994907, 7.51062e-07],
                   [0.00203869, -0.298553, -0.0198093, -0.0448522],

@@ -1,4 +1,4 @@
-"""Pre-filter against the simulator's truth (issue 4 "Must show").
+"""Pre-filter against the simulator's truth (docs/design.md sec. 1 and 8).
 
 Stream: the 20/20 zig-zag of the nonlinear containership (rudder limit 20 deg), the bridge's
 simulated sensors with their default noise (gyro 10 Hz 0.1 deg quantised, roll 10 Hz 0.01 deg,

@@ -1,5 +1,6 @@
-"""Captures written by real devices (../shared/real-nmea) and hand-made fixtures of real
-device behaviour (tests/fixtures/nmea): values read off the lines by hand."""
+"""Captures written by real devices (tests/fixtures/real-nmea, origin and licence in
+tests/fixtures/README.md) and hand-made fixtures of real device behaviour (tests/fixtures/nmea):
+values read off the lines by hand."""
 
 from __future__ import annotations
 
@@ -14,8 +15,7 @@ from companion.filter.prefilter import PreFilter, PreFilterConfig
 from companion.io.replay import iter_records
 from companion.core.units import DEG, KNOT_MPS
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-REAL = SHARED / "real-nmea"
+REAL = Path(__file__).resolve().parent / "fixtures" / "real-nmea"
 FIX = Path(__file__).resolve().parent / "fixtures" / "nmea"
 
 

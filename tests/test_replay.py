@@ -21,7 +21,7 @@ from companion.io.replay import ReplayError, iter_records, write_states_csv
 from companion.core.state import ShipState
 
 FIX = Path(__file__).resolve().parent / "fixtures" / "nmea"
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+REAL = Path(__file__).resolve().parent / "fixtures" / "real-nmea"
 UNIX0 = 1_700_000_000.0
 
 
@@ -119,7 +119,7 @@ def test_signalk_and_tag_logs_give_same_records():
 
 
 def test_bare_nmea_timed_from_its_clock():
-    recs = list(iter_records([SHARED / "real-nmea" / "gpsd-saab-r4.log"]))
+    recs = list(iter_records([REAL / "gpsd-saab-r4.log"]))
     ts = [r.t_s for r in recs]
     assert ts == sorted(ts)
     # GPZDA/RMC: 2011-06-01 13:07:11 UTC ... 13:07:22
@@ -154,7 +154,7 @@ def test_corrupt_tlog_resyncs(tmp_path):
 
 
 def test_states_csv_bit_for_bit(tmp_path):
-    paths = [SHARED / "real-nmea" / "gpsd-bundg_zeus_9.log"]
+    paths = [REAL / "gpsd-bundg_zeus_9.log"]
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
     n = write_states_csv(run_replay(paths), a)
     write_states_csv(run_replay(paths), b)

@@ -4,7 +4,6 @@ override, forks / held-order truth, integrators, schedules and the CLI's errors.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +16,6 @@ from sim_bridge.sim.manoeuvres import (Schedule, ShaftStep, TurningCircle, ZigZa
                                    list_scenarios, thesis_excitation)
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 
 def _arr(samples, name):

@@ -1,5 +1,6 @@
-"""The simulator against the original MSS toolbox truth runs (shared/reference/*.csv), and the
-key figures of truth_summary.json recomputed from our own runs (issue 2 "Must show")."""
+"""The simulator against the original MSS toolbox truth runs (tests/fixtures/reference/*.csv.gz,
+see tests/fixtures/README.md), and the key figures of truth_summary.json recomputed from our own
+runs (docs/containership.md sec. 5)."""
 
 from __future__ import annotations
 
@@ -14,10 +15,9 @@ import pytest
 from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-REF = SHARED / "reference"
+REF = Path(__file__).resolve().parent / "fixtures" / "reference"
 
-# file stem -> (model, rudder limit deg, scenario, duration s); settings per reference/README.md
+# file stem -> (model, rudder limit deg, scenario, duration s); settings per tests/fixtures/README.md
 CASES = {
     "container_zigzag20": ("nonlinear", 10.0, "zigzag20", 600.0),
     "container_turn35": ("nonlinear", 10.0, "turn35", 600.0),
@@ -30,7 +30,7 @@ CASES = {
 
 
 def test_every_reference_csv_has_a_case():
-    stems = {p.stem for p in REF.glob("*.csv")}
+    stems = {p.name.removesuffix(".csv.gz") for p in REF.glob("*.csv.gz")}
     assert stems, f"no reference CSVs found in {REF}"
     assert stems <= set(CASES), f"reference files without a test case: {stems - set(CASES)}"
 
@@ -48,13 +48,11 @@ def _run(stem: str):
 
 @lru_cache(maxsize=None)
 def _ref(stem: str):
-    return np.genfromtxt(REF / f"{stem}.csv", delimiter=",", names=True)
+    return np.genfromtxt(REF / f"{stem}.csv.gz", delimiter=",", names=True)
 
 
 @pytest.mark.parametrize("stem", sorted(CASES))
 def test_matches_reference_csv(stem):
-    if not (REF / f"{stem}.csv").exists():
-        pytest.skip(f"{stem}.csv not in {REF}")
     ours, ref = _run(stem), _ref(stem)
     assert len(ours["t_s"]) == len(ref["t_s"])
     np.testing.assert_allclose(ours["t_s"], ref["t_s"], atol=1e-9)
@@ -157,7 +155,7 @@ def test_shaft_step_figures(summary):
 
 
 def test_lim20_zigzag_extremes():
-    # reference/README.md: with the 20 deg limit heading stays within -25.4..+25.8 deg,
+    # tests/fixtures/README.md: with the 20 deg limit heading stays within -25.4..+25.8 deg,
     # roll -7.4..+6.6 deg, speed 5.12 m/s at 600 s
     r = _run("container_lim20_zigzag20")
     psi = np.degrees(r["psi_rad"])

@@ -17,7 +17,7 @@ from sim_bridge.sim.manoeuvres import thesis_excitation
 from sim_bridge.sim.simulator import SimConfig, Simulator
 from companion.formats.truth import to_ship_state
 
-# containership.md sec. 2 (order v r p phi), permuted to v p r phi
+# docs/containership.md sec. 2 (order v r p phi), permuted to v p r phi
 _A = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933],
                [-0.000951134, -0.104688, 0.00994907, 7.51062e-07],
                [0.00203869, -0.298553, -0.0198093, -0.0448522],

@@ -27,7 +27,7 @@ class ShipConfig:
     """The vessel. Defaults: Fossen's containership (L = 175 m, U0 = 7 m/s)."""
 
     name: str = "containership"
-    length_m: float = 175.0        # prime-I normalisation length L (DESIGN.md sec. 3)
+    length_m: float = 175.0        # prime-I normalisation length L (docs/design.md sec. 3)
     u0_mps: float = 7.0            # service speed U0
     rudders: int = 1               # 2 for twin-rudder ships (eq. 2.1 superposition)
     shafts: int = 1

@@ -29,7 +29,7 @@ from companion.io.transports import LinkUrlError, open_link, parse_url
 
 log = logging.getLogger("companion")
 
-# Telemetry the companion needs at the estimator rate from an ArduPilot Rover (protocols.md 5:
+# Telemetry the companion needs at the estimator rate from an ArduPilot Rover (docs/protocols.md 5:
 # SITL streams everything at 1 Hz by default, far too slow for identification).
 TICK_AFTER_S = 1.0  # with no input for this long, advance the estimator clock every so often
 

@@ -1,5 +1,5 @@
 """Bad-input accounting: counters per kind plus rate-limited logging of the offending line
-(issue 4, "Bad input": counted per kind, logged rate-limited, never a crash).
+(counted per kind, logged rate-limited, never a crash).
 
 Rate limiting runs on the *input's* time (the ``t_s`` passed in), not the wall clock, so a
 replay logs the same lines every time (determinism) and a fast replay is not silenced.

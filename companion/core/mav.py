@@ -1,4 +1,4 @@
-"""pymavlink set-up in one place: MAVLink 2, ardupilotmega dialect (protocols.md sec. 3).
+"""pymavlink set-up in one place: MAVLink 2, ardupilotmega dialect (docs/protocols.md sec. 3).
 
 Import ``mavutil`` and ``mavlink`` from here, never straight from pymavlink, so the wire
 version and dialect are always set before the first connection is made.
@@ -15,7 +15,7 @@ from pymavlink import mavutil  # noqa: E402
 mavutil.set_dialect("ardupilotmega")
 mavlink = mavutil.mavlink
 
-# Companion identity (protocols.md sec. 2.4): the vehicle's sysid, onboard-computer compid.
+# Companion identity (docs/protocols.md sec. 2.4): the vehicle's sysid, onboard-computer compid.
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 
 

@@ -1,9 +1,9 @@
 """Normalised, timestamped measurement record: what every input adapter (NMEA, MAVLink,
-simulator) produces and the pre-filter consumes (DESIGN.md sec. 1, "normalised, timestamped
+simulator) produces and the pre-filter consumes (docs/design.md sec. 1, "normalised, timestamped
 measurements"; state list of thesis eq. 4.1).
 
 SI units throughout (rad, rad/s, m/s, rpm for shaft speed, degrees only for lat/lon as the
-state vector carries them). Signs follow DESIGN.md sec. 2: rudder + = stbd (turns the ship to
+state vector carries them). Signs follow docs/design.md sec. 2: rudder + = stbd (turns the ship to
 stbd), roll + = heel to stbd, yaw rate + = turning to stbd, sway + = to stbd.
 """
 

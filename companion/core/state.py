@@ -1,4 +1,4 @@
-"""The companion's state vector (thesis eq. 4.1; DESIGN.md sec. 2) and the model interface
+"""The companion's state vector (thesis eq. 4.1; docs/design.md sec. 2) and the model interface
 the predictor consumes.
 
 ``ShipState`` is what the pre-filter emits at the estimator rate and what identification,
@@ -57,7 +57,7 @@ class ShipState:
 
 
 class PredictionModel(Protocol):
-    """A discrete ship model the predictor can integrate (DESIGN.md sec. 4 and 7).
+    """A discrete ship model the predictor can integrate (docs/design.md sec. 4 and 7).
 
     Implemented by the identifier's snapshot (companion.ident.identify) and, in tests, by the
     true linear containership. Steps are of the model's own ``h_s``.

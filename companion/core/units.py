@@ -1,4 +1,4 @@
-"""Unit conversions, in one place (DESIGN.md sec. 2: SI inside, convert at the edges)."""
+"""Unit conversions, in one place (docs/design.md sec. 2: SI inside, convert at the edges)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The companion's processing chain as one sans-I/O object (DESIGN.md sec. 1).
+"""The companion's processing chain as one sans-I/O object (docs/design.md sec. 1).
 
 measurements (NMEA lines, MAVLink messages, with receive times)
   -> pre-filter (ShipState on the estimator grid)

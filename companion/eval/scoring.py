@@ -1,4 +1,4 @@
-"""Score predictions as a navigator would (DESIGN.md 7b): against the path the true ship sails
+"""Score predictions as a navigator would (docs/design.md sec. 7b): against the path the true ship sails
 with the present orders held (the simulator's held-order truth CSV), beside the baselines a
 bridge already has (velocity vector = dead reckoning, constant turn rate = ECDIS curved
 predictor) computed on the same instants from the true state.

@@ -5,7 +5,7 @@
 averaged over the last ``window`` accepted samples (the thesis' five-sample moving average) and
 updated only while the turn rate and the rudder are small, because sideslip is measured poorly
 in turns (sec. IV.B.4). The rotation keeps the roll angle (the body y axis of a heeled ship is
-tilted, so the horizontal sway is v cos phi; containership.md 1.5 kinematics); with phi = 0 it
+tilted, so the horizontal sway is v cos phi; docs/containership.md 1.5 kinematics); with phi = 0 it
 is the thesis' heading-only rotation.
 
 A first-order low-pass after the moving average (``lowpass_tau_s``, default 20 s; 0 = the

@@ -1,5 +1,5 @@
 """Current and sideslip observer for ships without a transverse water-speed log (no Doppler
-log) or with no log at all: the thesis' open recommendation (ch. VI; DESIGN.md sec. 6, 9).
+log) or with no log at all: the thesis' open recommendation (ch. VI; docs/design.md sec. 6, 9).
 
 A small linear Kalman filter on x = [u, v, c_n, c_e] (surge and sway through the water, current
 north/east), run at the state rate:

@@ -1,5 +1,5 @@
 """Kalman pre-filter: validated, gated measurements -> ShipState on a fixed time grid
-(issue 4 "Pre-filter"; DESIGN.md sec. 1 and 8, thesis sec. V.G and ch. VI).
+(docs/design.md sec. 1 and 8, thesis sec. V.G and ch. VI).
 
 The thesis differentiated 1 Hz angles for the rates, which made the estimator track noise;
 its 0.2 Hz FIR fixed that but delayed the prediction after a rudder order. Here each rate is a
@@ -12,11 +12,11 @@ the angle samples (and a rate sensor when there is one) with little lag:
 - position/velocity: x = [north, vn, east, ve] in a local NED frame, white acceleration.
 
 Every update is gated by its normalised innovation squared against chi2(dof, gate_prob)
-(protocols.md sec. 6.1 pattern): a GPS jump or a corrupted heading is rejected and counted;
+(docs/protocols.md sec. 6.1 pattern): a GPS jump or a corrupted heading is rejected and counted;
 rejections that persist for ``gate_reset_s`` re-initialise the filter on the measurement
 (the sensor really moved, or our state was wrong). Rudders, shaft speeds, orders, wind and
 current are held (last value) with staleness checks. Multi-rudder / multi-shaft
-superposition per DESIGN.md sec. 2 (eq. 2.1, 2.2).
+superposition per docs/design.md sec. 2 (eq. 2.1, 2.2).
 
 Time: ``add(m)`` only validates and buffers; ``poll(t_now_s)`` processes buffered
 measurements in time order up to each grid instant k*h and emits the state there, for every
@@ -545,7 +545,7 @@ class PreFilter:
                 f["lat_deg"], f["lon_deg"] = self.frame.to_latlon(n, e)
                 if g - p.t_pos <= st["position"]:
                     valid.update(("north_m", "east_m", "lat_deg", "lon_deg"))
-        # rudders and shafts: superposition (DESIGN.md sec. 2, eq. 2.1-2.2)
+        # rudders and shafts: superposition (docs/design.md sec. 2, eq. 2.1-2.2)
         rud = sorted((k[1], v) for k, v in self.held.items() if k[0] == Kind.RUDDER)
         if rud:
             ds = tuple(v[1][0] for _, v in rud)

@@ -1,4 +1,4 @@
-"""MAVLink advisory output: a pure encoder, no I/O (issue 6; protocols.md sec. 2.2-2.4;
+"""MAVLink advisory output: a pure encoder, no I/O (docs/protocols.md sec. 2.2-2.4;
 layout in docs/outputs.md).
 
 The companion never commands the vessel; it only publishes:

@@ -1,4 +1,4 @@
-"""Optional NMEA 0183 advisory output for chart plotters (issue 6; protocols.md sec. 1.3).
+"""Optional NMEA 0183 advisory output for chart plotters (docs/protocols.md sec. 1.3).
 
 No standard sentence carries a predicted track, and OpenCPN turns incoming WPL into marks at
 best (never a route), so the predicted end point goes out as a WPL mark (name ``PRED``, six

@@ -1,4 +1,4 @@
-"""NMEA 0183 sentence types pynmea2 1.19 lacks (protocols.md sec. 1.2), registered with
+"""NMEA 0183 sentence types pynmea2 1.19 lacks (docs/protocols.md sec. 1.2), registered with
 pynmea2 by subclassing ``TalkerSentence`` (its metaclass registers a type by class name).
 
 Import this module before parsing or rendering THS, HRM or ROR. Defined once here so the

@@ -1,4 +1,4 @@
-"""Identified-parameter CSV (issue 5 ``--params-csv``): one row per update or at a set rate,
+"""Identified-parameter CSV (``--params-csv``): one row per update or at a set rate,
 named columns from ``IdentifiedModel.params_row()`` (parameters, eigenvalues, biases, trace, cond)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The published prediction record and its JSON Lines file format (issue 6; docs/outputs.md).
+"""The published prediction record and its JSON Lines file format (docs/outputs.md).
 
 One ``Prediction`` per published prediction (thesis sec. IV.C: track points, end heading for
 the ship outline, max left/right roll). The JSONL writer renders floats with fixed decimals so

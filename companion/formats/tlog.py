@@ -1,4 +1,4 @@
-"""Standard MAVLink telemetry log (.tlog) writer (protocols.md sec. 3).
+"""Standard MAVLink telemetry log (.tlog) writer (docs/protocols.md sec. 3).
 
 Record = 8-byte big-endian unsigned microseconds since the Unix epoch + the raw packet.
 pymavlink's mavlogdump.py and MAVExplorer read it. Each record is written with one

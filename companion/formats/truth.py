@@ -1,4 +1,4 @@
-"""Ground-truth sample of the simulated ship and the truth CSV layout (issue 2).
+"""Ground-truth sample of the simulated ship and the truth CSV layout (docs/simulator.md).
 
 Positions are flat-earth NED from a configurable origin (companion.core.geo.LocalFrame).
 Twin rudder / twin shaft runs fill the ``*2`` fields; single ones leave them ``nan``.

@@ -1,6 +1,6 @@
 """Recursive MISO least squares: RLS, ELS and the thesis' forgetting family (thesis ch. III).
 
-One output, many inputs: ``y[k] = phi[k]^T theta + e[k]`` (DESIGN.md sec. 5). ELS appends the
+One output, many inputs: ``y[k] = phi[k]^T theta + e[k]`` (docs/design.md sec. 5). ELS appends the
 last ``nc`` posterior residuals ``eps[k-1..k-nc]`` to the regressor (eq. 3.38:
 ``eps[k] = y[k] - phi[k]^T theta[k]``, computed with the *updated* estimate); RLS is ELS with
 ``nc = 0``. A MIMO model is a set of these, each with its own P (thesis III.B.6).

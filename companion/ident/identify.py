@@ -3,7 +3,7 @@
 ``Identifier(cfg).update(state)`` at the estimator rate; ``.snapshot()`` -> ``IdentifiedModel``
 (implements ``companion.core.state.PredictionModel``).
 
-Lateral models (DESIGN.md sec. 4), prime-I non-dimensional states ``x' = (v/U, pL/U, rL/U, phi)``:
+Lateral models (docs/design.md sec. 4), prime-I non-dimensional states ``x' = (v/U, pL/U, rL/U, phi)``:
 
 - ``yaw``: r (Nomoto 1st order), ``sway_yaw``: v, r, ``sway_roll_yaw``: v, p, r with phi as a
   regressor (roll-angle integration is known a priori and not estimated).
@@ -12,7 +12,7 @@ Lateral models (DESIGN.md sec. 4), prime-I non-dimensional states ``x' = (v/U, p
   switchable.
 
 Speed-dependent sample interval: this module uses the **delta-operator regression** the thesis
-recommended but did not build (sec. IV.B.3, DESIGN.md sec. 3) rather than the eq. 4.13
+recommended but did not build (sec. IV.B.3, docs/design.md sec. 3) rather than the eq. 4.13
 rescaling: the regression output is ``(x'[k] - x'[k-1]) / tau_k`` with ``tau_k = h_k U / L``
 (U the mean speed over the step), so the estimated ``A', B', e0'`` are prime-I rates that do
 not depend on speed or on the sample interval (irregular intervals are handled too). The
@@ -34,7 +34,7 @@ Surge (table 4.4, dimensional): ``constant`` (u[k+1] = u[k]) or ``nonlinear`` (e
 delta form on internally scaled regressors (so P0 = 5000 I suits every column), with
 directional forgetting and ELS available (thesis ch. VI recommendation).
 
-Nonlinear steering terms (thesis ch. VI backlog, DESIGN.md sec. 9: "nonlinear
+Nonlinear steering terms (thesis ch. VI backlog, docs/design.md sec. 9: "nonlinear
 (linear-in-parameters) steering terms for high-bandwidth maneuvers"): ``lateral_terms`` appends
 products of the prime-I states to every lateral regressor, e.g. the cubic hull terms of the
 Abkowitz / Son-Nomoto form (``vvv``, ``rrr``, ``vvr``, ``vrr``, ...) or second-order modulus
@@ -108,7 +108,7 @@ LATERAL_TERMS = {
     "|v|r": lambda v, p, r, f, k: abs(v) * r,
     "|r|v": lambda v, p, r, f, k: abs(r) * v,
     "|phi|phi": lambda v, p, r, f, k: abs(f) * f,
-    # k = (U0/U)^2: roll restoring W' GM' phi with W' proportional to 1/U^2 (containership.md 1.5)
+    # k = (U0/U)^2: roll restoring W' GM' phi with W' proportional to 1/U^2 (docs/containership.md 1.5)
     "phi_U2": lambda v, p, r, f, k: f * (k - 1.0),
 }
 # the states each term is made of: a term is used only by models that have them all
@@ -214,14 +214,14 @@ class IdentConfig:
 # ---- plain math on numpy arrays ------------------------------------------------------------
 
 def prime_scale(states: tuple[str, ...], U_mps: float, L_m: float) -> np.ndarray:
-    """Diagonal of S with x' = S x (prime-I, DESIGN.md sec. 3) for the named states."""
+    """Diagonal of S with x' = S x (prime-I, docs/design.md sec. 3) for the named states."""
     s = {"v": 1.0 / U_mps, "p": L_m / U_mps, "r": L_m / U_mps, "phi": 1.0}
     return np.array([s[n] for n in states])
 
 
 def augmented_F(A_p: np.ndarray, outputs, states, tau: float, roll_row: str = "euler") -> np.ndarray:
     """Square discrete F over the model states (eq. 4.10): estimated rows I + tau A', plus the
-    a-priori roll-integration row: ``euler`` [0 tau 0 1] (DESIGN.md sec. 4) or ``trapezoid``
+    a-priori roll-integration row: ``euler`` [0 tau 0 1] (docs/design.md sec. 4) or ``trapezoid``
     phi[k+1] = phi[k] + tau (p'[k] + p'[k+1]) / 2 (second order, closer to the ZOH truth)."""
     n = len(states)
     F = np.eye(n)

@@ -1,4 +1,4 @@
-"""MAVLink message -> measurements (issue 4 "Inputs"; message facts: protocols.md sec. 2.1, 2.4).
+"""MAVLink message -> measurements (message facts: docs/protocols.md sec. 2.1, 2.4).
 
 Sans-I/O: ``MavlinkDecoder(cfg).decode(msg, t_rx_s)`` takes one pymavlink message object
 and its receive time. Decoded: HEARTBEAT (which vehicle), ATTITUDE, GLOBAL_POSITION_INT,
@@ -24,7 +24,7 @@ _AUTOPILOT_INVALID = 8
 @dataclass
 class ServoMap:
     """Linear PWM -> actuator map (ArduPilot Rover: SERVO1 steering, SERVO3 throttle,
-    MIN 1000 / TRIM 1500 / MAX 2000; protocols.md sec. 4.1). Steering above trim = stbd."""
+    MIN 1000 / TRIM 1500 / MAX 2000; docs/protocols.md sec. 4.1). Steering above trim = stbd."""
 
     steering_channel: int = 1
     throttle_channel: int = 3

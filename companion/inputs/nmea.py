@@ -1,4 +1,4 @@
-"""NMEA 0183 line -> measurements (issue 4 "Inputs"; layouts and signs: protocols.md sec. 1.2).
+"""NMEA 0183 line -> measurements (layouts and signs: docs/protocols.md sec. 1.2).
 
 Sans-I/O: ``NmeaParser(cfg).parse(line, t_rx_s, source)`` takes one line (str or bytes) and
 its receive time and returns a list of :class:`~companion.core.measurements.Measurement` in SI.
@@ -245,7 +245,7 @@ class NmeaParser:
         v = self._variation()
         if v is None:
             return self._reject("no_variation", t, line)
-        # true = sensor + deviation (E +) + variation (E +) (protocols.md sec. 1.2)
+        # true = sensor + deviation (E +) + variation (E +) (docs/protocols.md sec. 1.2)
         return self._heading(hdg + dev + v, t, src, line)
 
     def _hdm(self, f, t, src, line):

@@ -1,5 +1,5 @@
 """Several sources of one quantity: a documented priority with fall-back on staleness
-(issue 4 "Inputs": heading from HDT and from ATTITUDE, say).
+(heading from HDT and from ATTITUDE, say; docs/design.md sec. 1).
 
 Rule: for each quantity (a key such as ``"heading"`` or ``("rudder", 1)``) the *active*
 source is the best-ranked source whose last measurement is no older than ``stale_s``.

@@ -1,5 +1,5 @@
 """The companion's ``--tlog``: every MAVLink message in and out plus every received NMEA line,
-so the tlog alone replays a session (issue 4 "Logging and replay"); and the raw NMEA capture
+so the tlog alone replays a session (docs/outputs.md); and the raw NMEA capture
 with receive timestamps (companion.formats.nmea_log formats).
 
 NMEA lines in the tlog — documented encoding, one TUNNEL (id 385) message per line:

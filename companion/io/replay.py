@@ -1,4 +1,4 @@
-"""Replay of recorded sessions (issue 4 "Logging and replay").
+"""Replay of recorded sessions (docs/outputs.md, tlog and replay).
 
 ``iter_records(paths)`` reads tlogs and timestamped NMEA logs and yields
 ``Record(t_s, kind, payload, source)`` in time order across all files, as fast as the CPU

@@ -1,4 +1,4 @@
-"""Input links (issue 4 "Transports"): the thin I/O edge, and the only module with threads.
+"""Input links: the thin I/O edge, and the only module with threads.
 
 URL syntax as pymavlink's ``mavlink_connection``:
 

@@ -1,4 +1,4 @@
-"""Two-minute path and max-roll prediction (thesis sec. IV.C, eq. 4.15-4.19; DESIGN.md sec. 7).
+"""Two-minute path and max-roll prediction (thesis sec. IV.C, eq. 4.15-4.19; docs/design.md sec. 7).
 
 ``Predictor.predict(state, model, current)`` integrates a ``PredictionModel`` open loop from the
 present state with the present orders held:
@@ -7,7 +7,7 @@ present state with the present orders held:
   but with the bias terms (eq. 4.18-4.19);
 - kinematics (sec. IV.C): north' = u cos psi - v cos phi sin psi + Vc_n,
   east' = u sin psi + v cos phi cos psi + Vc_e, psi' = r cos phi, phi' = p. The cos phi factors
-  are the containership's own kinematics (containership.md 1.5); they turn the thesis' form
+  are the containership's own kinematics (docs/containership.md 1.5); they turn the thesis' form
   (phi = 0) into the exact horizontal projection and cost < 1 % in a 4 deg heel. Switch them off
   with ``roll_kinematics=False``. Heading, roll and position are integrated with the trapezoid
   rule between the model's discrete states (the model itself is ZOH-discrete at ``h_s``);
@@ -28,7 +28,7 @@ present state with the present orders held:
   track and the max-roll figures (``correct_roll_bias``; bench "biases": 2.0 -> 0.5 deg);
 - without a valid thrust input n|n| the surge is held (eq. 2.6 without it would stop the ship).
 
-Baselines, selectable and used as the fall-back while the model is not usable (DESIGN.md 7b):
+Baselines, selectable and used as the fall-back while the model is not usable (docs/design.md sec. 7b):
 ``dr`` (dead reckoning on the instantaneous ground velocity vector, what chart plotters draw) and
 ``ctrv`` (constant turn rate and speed: the ground velocity vector rotating at the present yaw
 rate, today's ECDIS curved predictor). Both are closed form.
@@ -400,13 +400,13 @@ def _fast_lateral(model):
 
 class DiscreteLinearModel:
     """A ``PredictionModel`` from a continuous linear lateral model, discretised exactly with a
-    zero-order hold at ``h_s`` (x' = A x + B delta_R, state order v, p, r, phi as in DESIGN.md
+    zero-order hold at ``h_s`` (x' = A x + B delta_R, state order v, p, r, phi as in docs/design.md
     sec. 4), constant surge. For tests and benches: the true linear containership of
-    containership.md sec. 2 (reordered from its v, r, p, phi) is one of these. ``bias`` is a
+    docs/containership.md sec. 2 (reordered from its v, r, p, phi) is one of these. ``bias`` is a
     constant [v p r] term per step (eq. 4.18-4.19 keep it); there are no noise terms.
 
     ``U0_mps`` set: A and B are taken as valid at U0 and rescaled to the step's speed U the way
-    the prime-system equation of containership.md sec. 2 scales: the v, p, r columns of A by
+    the prime-system equation of docs/containership.md sec. 2 scales: the v, p, r columns of A by
     U/U0, the phi column and B by (U/U0)^2 (the Lcontainer.m scaling speed is sqrt(U0^2+v^2)).
     Discretisations are cached per 1 mm/s of speed."""
 

@@ -1,4 +1,4 @@
-"""NMEA 0183 sentence rendering for the simulated instruments (protocols.md sec. 1.2).
+"""NMEA 0183 sentence rendering for the simulated instruments (docs/protocols.md sec. 1.2).
 
 One reading -> the sentences a real device of that kind sends, with the talker ids such
 devices use: gyro HE (HDT, THS, ROT), inclinometer II (XDR roll, HRM), rudder angle

@@ -1,4 +1,4 @@
-"""The simulated ship as an ArduPilot Rover boat on MAVLink 2 (protocols.md sec. 2, 4, 5).
+"""The simulated ship as an ArduPilot Rover boat on MAVLink 2 (docs/protocols.md sec. 2, 4, 5).
 
 HEARTBEAT type SURFACE_BOAT (11), autopilot ARDUPILOTMEGA (3), sysid 1 compid 1, and
 ATTITUDE, GLOBAL_POSITION_INT, GPS_RAW_INT, VFR_HUD, SERVO_OUTPUT_RAW, RPM, SYS_STATUS,

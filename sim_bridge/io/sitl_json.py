@@ -1,4 +1,4 @@
-"""ArduPilot SITL JSON physics backend (protocols.md sec. 4.2 and 5): the containership as
+"""ArduPilot SITL JSON physics backend (docs/protocols.md sec. 4.2 and 5): the containership as
 the physics of a real ``ardurover --model JSON``.
 
 SITL sends binary servo packets ``'<HHI16H'`` (magic 18458; 32 channels ``'<HHI32H'``,

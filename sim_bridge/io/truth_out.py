@@ -13,7 +13,7 @@ def _fmt(x: float) -> str:
 
 class TruthFiles:
     """Call ``record(sim)`` once per simulator step, before stepping: writes the truth row and,
-    every ``every_s``, the held-order fork (orders held for ``horizon_s``, DESIGN.md 7b)."""
+    every ``every_s``, the held-order fork (orders held for ``horizon_s``, docs/design.md sec. 7b)."""
 
     def __init__(self, sim, truth_csv: str | None, held_csv: str | None,
                  every_s: float = 10.0, horizon_s: float = 120.0) -> None:

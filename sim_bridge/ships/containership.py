@@ -1,12 +1,12 @@
 """Nonlinear 4-DOF containership (Son & Nomoto 1982), as MSS ``container.m``.
 
-State order exactly as container.m (reference/containership.md sec. 1.1)::
+State order exactly as container.m (docs/containership.md sec. 1.1)::
 
     x = [u v r x y psi p phi delta n]          (single rudder / shaft, 10 states)
     x = [u v r x y psi p phi delta n delta2 n2] (twin rudder / twin shaft, 12 states)
 
 u, v in m/s, r, p in rad/s, x, y (north, east) in m, angles in rad, n in rpm. Inputs are the
-commanded rudder (rad) and shaft speed (rpm). Equations: containership.md sec. 1.5; the
+commanded rudder (rad) and shaft speed (rpm). Equations: docs/containership.md sec. 1.5; the
 propeller inflow uses the post-2022 ``u'`` factor (sec. 1.5; the pre-2022 ``cos v'`` differs
 by <= 2 cm over the reference runs).
 
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 
-# --- main particulars (containership.md sec. 1.3) ---
+# --- main particulars (docs/containership.md sec. 1.3) ---
 L = 175.0
 RHO = 1025.0
 G = 9.81

@@ -1,4 +1,4 @@
-"""Linear sway-roll-yaw containership at U0, as MSS ``Lcontainer.m`` (containership.md sec. 2).
+"""Linear sway-roll-yaw containership at U0, as MSS ``Lcontainer.m`` (docs/containership.md sec. 2).
 
 State (9, this order): ``[u v r x y psi p phi delta]``; no shaft state, du/dt = 0 (u stays
 U0). With nu = [v r p], eta = [y psi phi] and T = diag(1, 1/L, 1/L)::
@@ -17,7 +17,7 @@ import math
 
 from sim_bridge.ships.containership import L, _actuators
 
-# Rows: sway, yaw, roll; columns v, r, p (G: y, psi, phi) - containership.md sec. 2.
+# Rows: sway, yaw, roll; columns v, r, p (G: y, psi, phi) - docs/containership.md sec. 2.
 M = ((0.01497, 0.0003525, -0.0002205),
      (0.0003525, 0.000875, 0.0),
      (-0.0002205, 0.0, 0.0000210))

@@ -1,4 +1,4 @@
-"""Held-order truth (issue 6, "What a prediction is scored against").
+"""Held-order truth: what a prediction is scored against (docs/design.md sec. 7b).
 
 Runs the main simulation and every ``every_s`` forks the true state, holds the present rudder
 and RPM orders for ``horizon_s`` and records the path the ship would really sail. A prediction

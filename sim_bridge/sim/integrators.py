@@ -3,7 +3,7 @@
 ``f(x, *args) -> list`` is the state derivative, ``args`` the held inputs. States are plain
 lists of floats (scalar math is much faster than small numpy arrays here). The reference
 truth runs use classical RK4 at h = 0.1 s with the same input in all four stages
-(reference/README.md); the thesis used RK2 at 0.2 s (sec. II.E).
+(docs/containership.md sec. 5.1); the thesis used RK2 at 0.2 s (sec. II.E).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Manoeuvre scenarios: helm and engine orders as a function of time and the true state.
 
 A scenario is any object with ``commands(t_s, truth, psi0_rad) -> (delta_c_rad, n_c_rpm)``;
-the simulator calls it at every sample *before* the step (reference/README.md rule) and holds
+the simulator calls it at every sample *before* the step (docs/containership.md sec. 5.1 rule) and holds
 the result over the step. ``n_c_rpm = None`` means "the simulator's nominal shaft speed n0".
 An optional ``bind(n0_rpm)`` is called once by the simulator (on its own copy of the
 scenario) so ratio-based orders know n0. Stateful scenarios (zig-zag) are deep-copied by the
@@ -25,7 +25,7 @@ class Scenario(Protocol):
 
 @dataclass
 class ZigZag:
-    """Zig-zag ``rudder_deg``/``heading_deg`` (reference/README.md rule): command +A (stbd first)
+    """Zig-zag ``rudder_deg``/``heading_deg`` (docs/containership.md sec. 5.1 rule): command +A (stbd first)
     from ``start_s``; when the command is positive and the heading change from the heading at
     execute reaches +S, command -A; when negative and it reaches -S, command +A."""
 

@@ -1,8 +1,8 @@
-"""The truth simulator: containership model + integrator + environment + scenario (issue 2).
+"""The truth simulator: containership model + integrator + environment + scenario (docs/simulator.md).
 
 Sans-I/O: a plain object advanced one fixed step at a time. At every sample the scenario's
 orders are decided from the state at t_k *before* the step and held over [t_k, t_k + h)
-(reference/README.md), unless an external helm override (RC override, SITL servos) is set.
+(docs/containership.md sec. 5.1), unless an external helm override (RC override, SITL servos) is set.
 Positions are flat-earth NED from the configured origin (companion.core.geo.LocalFrame).
 """
 
@@ -21,7 +21,7 @@ from sim_bridge.sim.integrators import INTEGRATORS
 from companion.formats.truth import NAN, TruthSample
 
 MODELS = ("nonlinear", "linear")
-N0_RPM = 66.8523219694  # container.m straight-line equilibrium at 7.0 m/s (containership.md 5.1)
+N0_RPM = 66.8523219694  # container.m straight-line equilibrium at 7.0 m/s (docs/containership.md 5.1)
 
 
 class SimulationError(RuntimeError):
@@ -270,7 +270,7 @@ class Simulator:
     # ------------------------------------------------------------------ forks
     def fork(self) -> "Simulator":
         """Independent copy from the present state whose orders stay at their present values
-        (the held-order truth of issue 6). Waves continue the same random sequence."""
+        (the held-order truth, docs/design.md sec. 7b). Waves continue the same random sequence."""
         dc, nc = self.commands
         c = copy.copy(self)
         c._x = list(self._x)
