@@ -37,12 +37,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from companion.filter.current import CurrentEstimator  # noqa: E402
-from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
 from companion.filter.observer import CurrentObserver, ObserverConfig  # noqa: E402
+from companion.formats.truth import to_ship_state, with_sensor_noise  # noqa: E402
+from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
 from companion.predict.predictor import PredictConfig, Predictor  # noqa: E402
 from sim_bridge.sim.manoeuvres import ShaftStep, TurningCircle, ZigZag, thesis_excitation  # noqa: E402
 from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
-from companion.formats.truth import to_ship_state, with_sensor_noise  # noqa: E402
 
 L_M = 175.0
 HORIZONS = (30.0, 60.0, 120.0)

@@ -7,11 +7,11 @@ import time
 
 import numpy as np
 
+from companion.formats.truth import to_ship_state
 from companion.ident.els import ElsConfig, MisoEstimator
 from companion.ident.identify import IdentConfig, Identifier
 from sim_bridge.sim.manoeuvres import thesis_excitation
 from sim_bridge.sim.simulator import SimConfig, Simulator
-from companion.formats.truth import to_ship_state
 
 
 def main() -> None:

@@ -15,11 +15,11 @@ import resource
 import time
 import tracemalloc
 
-from companion.inputs.nmea import NmeaParser
 from companion.filter.prefilter import PreFilter
-from sim_bridge.sim.manoeuvres import get_scenario
+from companion.inputs.nmea import NmeaParser
 from sim_bridge.io.nmea_out import NmeaRenderer
 from sim_bridge.io.sensors import SensorSuite
+from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 
@@ -84,7 +84,8 @@ def main() -> None:
         cur, peak = tracemalloc.get_traced_memory()
         if m0 is None:
             m0 = cur
-        print(f"  after {(b + 1) * block_s / 60:5.0f} min: traced {cur / 1e6:6.2f} MB (peak {peak / 1e6:6.2f}), RSS {rss_mb():6.1f} MB")
+        print(f"  after {(b + 1) * block_s / 60:5.0f} min: traced {cur / 1e6:6.2f} MB "
+              f"(peak {peak / 1e6:6.2f}), RSS {rss_mb():6.1f} MB")
     cur, _ = tracemalloc.get_traced_memory()
     print(f"memory over {n_blocks * block_s / 3600:.1f} h replay: traced {m0 / 1e6:.2f} -> {cur / 1e6:.2f} MB, "
           f"RSS {r0:.1f} -> {rss_mb():.1f} MB; states {pf.states_out}")

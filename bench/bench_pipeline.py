@@ -34,14 +34,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from companion.app.config import Config  # noqa: E402
 from companion.core.mav import make_mav, mavlink  # noqa: E402
 from companion.engine.pipeline import Pipeline  # noqa: E402
-from companion.io.recording import Recorder  # noqa: E402
 from companion.engine.sinks import Sinks  # noqa: E402
+from companion.io.recording import Recorder  # noqa: E402
 from sim_bridge.io.bridge import Bridge  # noqa: E402
 from sim_bridge.io.faults import Faults  # noqa: E402
-from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
 from sim_bridge.io.nmea_out import NmeaRenderer  # noqa: E402
 from sim_bridge.io.rover_mavlink import RoverConfig, RoverEmulator  # noqa: E402
 from sim_bridge.io.sensors import SensorSuite  # noqa: E402
+from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
 from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
 
 EPOCH = 1700000000.0

@@ -14,11 +14,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from companion.formats.advisory import AdvisoryEncoder  # noqa: E402
+from companion.formats.truth import to_ship_state  # noqa: E402
 from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
 from companion.predict.predictor import DiscreteLinearModel, Predictor, current_from  # noqa: E402
 from sim_bridge.sim.manoeuvres import thesis_excitation  # noqa: E402
 from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
-from companion.formats.truth import to_ship_state  # noqa: E402
 
 A = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933], [-0.000951134, -0.104688, 0.00994907, 7.51062e-07],
               [0.00203869, -0.298553, -0.0198093, -0.0448522], [0, 0, 1, 0]])
@@ -74,7 +74,8 @@ def main() -> int:
 
     print(f"{'state -> prediction -> MAVLink bytes (linear)':50s} {timeit(end_to_end):8.3f}")
     p = pr.predict(st, lin, cur)
-    print(f"{'encode + pack 7 messages only':50s} {timeit(lambda: [enc.pack(m) for m in enc.prediction_messages(p, 0)]):8.3f}")
+    t_pack = timeit(lambda: [enc.pack(m) for m in enc.prediction_messages(p, 0)])
+    print(f"{'encode + pack 7 messages only':50s} {t_pack:8.3f}")
     return 0
 
 

@@ -15,12 +15,18 @@ import math
 import sys
 from pathlib import Path
 
-from sim_bridge.ships.containership import ShipStoppedError
-from sim_bridge.io.truth_out import TruthFiles
-from sim_bridge.sim.manoeuvres import (Schedule, ZigZag, default_duration_s, describe_scenario,
-                                   get_scenario, list_scenarios)
-from sim_bridge.sim.simulator import SimConfig, SimulationError, Simulator
 from companion.formats.truth import TruthSample
+from sim_bridge.io.truth_out import TruthFiles
+from sim_bridge.ships.containership import ShipStoppedError
+from sim_bridge.sim.manoeuvres import (
+    Schedule,
+    ZigZag,
+    default_duration_s,
+    describe_scenario,
+    get_scenario,
+    list_scenarios,
+)
+from sim_bridge.sim.simulator import SimConfig, SimulationError, Simulator
 
 PROG = "sim-bridge"
 # Scenarios written for the thesis' 20 deg rudder; the others default to the stock 10 deg.

@@ -258,10 +258,10 @@ def read_jsonl(path: Path, allow_partial_last: bool = False) -> list[dict]:
     for i, ln in enumerate(lines):
         try:
             out.append(json.loads(ln))
-        except ValueError:
+        except ValueError as e:
             if allow_partial_last and i == len(lines) - 1:
                 break
-            raise AssertionError(f"{path}: line {i + 1} of {len(lines)} is not valid JSON: {ln[:120]!r}")
+            raise AssertionError(f"{path}: line {i + 1} of {len(lines)} is not valid JSON: {ln[:120]!r}") from e
     return out
 
 

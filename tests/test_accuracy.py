@@ -18,11 +18,11 @@ import math
 import numpy as np
 
 from companion.filter.current import CurrentEstimator
+from companion.formats.truth import to_ship_state, with_sensor_noise
 from companion.ident.identify import IdentConfig, Identifier
 from companion.predict.predictor import PredictConfig, Predictor
 from sim_bridge.sim.manoeuvres import TurningCircle, ZigZag
 from sim_bridge.sim.simulator import SimConfig, Simulator
-from companion.formats.truth import to_ship_state, with_sensor_noise
 
 L = 175.0
 H = 120.0
@@ -38,7 +38,7 @@ class _Then:
         return (self.a if t_s < self.at_s else self.b).commands(t_s, truth, psi0_rad)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run(name: str, linear: bool = False):
     """Per scored instant: 120 s end-point errors (model, ctrv), max-roll error, usable.
     ``linear``: the thesis' linear sway-roll-yaw model instead of the default."""

@@ -7,13 +7,13 @@ import math
 import pynmea2
 import pytest
 
-from companion.formats.advisory import AdvisoryConfig, AdvisoryEncoder, N_FLOATS, predpath_floats, split_f32, f32
-from companion.formats.predpath_decode import decode_named_float, decode_predpath, is_companion_heartbeat, _to_latlon
 from companion.core.geo import LocalFrame
 from companion.core.mav import make_mav
-from companion.formats.nmea_advisory import NmeaAdvisory
-from companion.predict.predictor import Predictor, current_from
 from companion.core.state import ShipState
+from companion.formats.advisory import N_FLOATS, AdvisoryConfig, AdvisoryEncoder, f32, predpath_floats, split_f32
+from companion.formats.nmea_advisory import NmeaAdvisory
+from companion.formats.predpath_decode import _to_latlon, decode_named_float, decode_predpath, is_companion_heartbeat
+from companion.predict.predictor import Predictor, current_from
 
 
 class _Turn:

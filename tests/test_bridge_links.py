@@ -12,12 +12,11 @@ import pynmea2
 import pytest
 
 import companion.formats.nmea_types  # noqa: F401  (THS, HRM, ROR)
-
-from sim_bridge.io.bridge import Bridge, add_bridge_arguments, run_bridge
 from companion.io.links import TcpServerLink, UdpOutLink, UrlError, open_link, parse_url
-from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.io.bridge import Bridge, add_bridge_arguments, run_bridge
 from sim_bridge.io.nmea_out import NmeaRenderer
 from sim_bridge.io.sensors import SensorConfig, SensorSuite
+from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 
@@ -107,7 +106,7 @@ def test_tcp_server_survives_stalled_and_vanished_clients():
         srv.poll()
         try:
             buf += good.recv(65536)
-        except socket.timeout:
+        except TimeoutError:
             break
     lines = buf.decode().splitlines()
     assert len(lines) == n_out  # the reading client lost nothing

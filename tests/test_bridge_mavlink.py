@@ -11,8 +11,8 @@ import pytest
 
 from companion.core.mav import make_mav, mavlink
 from sim_bridge.io.bridge import Bridge, add_bridge_arguments, run_bridge
-from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.io.rover_mavlink import RoverEmulator, pwm_to_rudder_rad, rudder_rad_to_pwm
+from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 GCS = make_mav(255, 190)
@@ -51,7 +51,8 @@ def test_messages_match_truth_at_default_1hz():
         elif t == "ATTITUDE":
             assert m.roll == pytest.approx(s.phi_rad, abs=1e-6)
             assert math.cos(m.yaw - s.psi_rad) == pytest.approx(1.0, abs=1e-9) and -math.pi <= m.yaw < math.pi
-            assert m.rollspeed == pytest.approx(s.p_radps, abs=1e-6) and m.yawspeed == pytest.approx(s.r_radps, abs=1e-6)
+            assert m.rollspeed == pytest.approx(s.p_radps, abs=1e-6)
+            assert m.yawspeed == pytest.approx(s.r_radps, abs=1e-6)
             assert m.time_boot_ms == round(s.t_s * 1000)
         elif t == "GLOBAL_POSITION_INT":
             assert abs(m.lat - s.lat_deg * 1e7) <= 0.5 and abs(m.lon - s.lon_deg * 1e7) <= 0.5

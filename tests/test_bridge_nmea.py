@@ -10,9 +10,9 @@ import companion.formats.nmea_types  # noqa: F401  (registers THS, HRM, ROR)
 from companion.formats.nmea_log import parse_logged_line
 from sim_bridge.io.bridge import Bridge
 from sim_bridge.io.faults import FaultConfig, Faults, GpsJump, SensorDrop
-from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.io.nmea_out import NmeaRenderer
 from sim_bridge.io.sensors import SensorConfig, SensorSuite
+from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 KN = 1852.0 / 3600.0
@@ -138,6 +138,7 @@ def test_faults_drop_jump_corrupt():
 
 def test_log_formats_roundtrip(tmp_path):
     import argparse
+
     from sim_bridge.io.bridge import add_bridge_arguments, run_bridge
     for fmt in ("tag", "signalk"):
         p = argparse.ArgumentParser()

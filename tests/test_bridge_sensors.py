@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.io.sensors import SensorConfig, SensorSuite, quantise
+from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 

@@ -11,9 +11,9 @@ import pytest
 
 from companion.filter.current import CurrentConfig, CurrentEstimator
 from companion.filter.observer import CurrentObserver
+from companion.formats.truth import to_ship_state, with_sensor_noise
 from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
-from companion.formats.truth import to_ship_state, with_sensor_noise
 
 
 def _states(model="nonlinear", scenario="thesis", duration_s=600.0, waves=False, every=2):
@@ -97,7 +97,8 @@ def test_wrong_rotation_would_fail():
 
 
 def _linear_model(h):
-    import sys, pathlib
+    import pathlib
+    import sys
     sys.path.insert(0, str(pathlib.Path(__file__).parent))
     from test_predict import true_linear
     return true_linear(h)

@@ -24,9 +24,22 @@ from pathlib import Path
 import pytest
 
 from companion.formats.predpath_decode import decode_named_float, decode_predpath
-from e2e_util import (wait_tcp_listening, MavListener, Procs, child_env, companion_heartbeat, free_port,
-                            mavlogdump_types, metres_between, mavlink_msg_module, named, need,
-                            read_jsonl, socat_pty_pair, wait_for)
+from e2e_util import (
+    MavListener,
+    Procs,
+    child_env,
+    companion_heartbeat,
+    free_port,
+    mavlink_msg_module,
+    mavlogdump_types,
+    metres_between,
+    named,
+    need,
+    read_jsonl,
+    socat_pty_pair,
+    wait_for,
+    wait_tcp_listening,
+)
 
 pytestmark = pytest.mark.timeout(240)
 

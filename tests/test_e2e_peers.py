@@ -30,8 +30,22 @@ import time
 import pytest
 
 from companion.formats.predpath_decode import decode_predpath
-from e2e_util import (wait_tcp_listening, MavListener, Procs, child_env, companion_heartbeat, free_port, metres_between,
-                      mavlink_msg_module, angle_diff_deg, named, need, read_jsonl, read_truth_csv, wait_for)
+from e2e_util import (
+    MavListener,
+    Procs,
+    angle_diff_deg,
+    child_env,
+    companion_heartbeat,
+    free_port,
+    mavlink_msg_module,
+    metres_between,
+    named,
+    need,
+    read_jsonl,
+    read_truth_csv,
+    wait_for,
+    wait_tcp_listening,
+)
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -148,7 +162,7 @@ def _relay(in_port: int, out_port: int, stats: dict):
             while not stop.is_set():
                 try:
                     data = rx.recv(65536)
-                except socket.timeout:
+                except TimeoutError:
                     continue
                 out = b"".join(retalk(ln) for ln in data.split(b"\n") if ln.strip())
                 stats["relayed"] = stats.get("relayed", 0) + 1
@@ -180,7 +194,7 @@ def _gpsd_adapter(gpsd_port: int, out_port: int, stats: dict):
             while not stop.is_set():
                 try:
                     data = s.recv(65536)
-                except socket.timeout:
+                except TimeoutError:
                     continue
                 if not data:
                     return

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from companion.ident.els import FORGETTING_MODES, ElsConfig, MisoEstimator, batch_least_squares
 
@@ -118,7 +119,7 @@ def test_reset_when_ill_conditioned():
 
 def test_divergence_is_detected_and_nothing_non_finite_escapes():
     est = MisoEstimator(2, ElsConfig(lam=0.5, nc=2, forgetting="exponential", reset_cond=0))
-    for k in range(3000):  # lam = 0.5 and no excitation: P overflows within ~1000 steps
+    for _ in range(3000):  # lam = 0.5 and no excitation: P overflows within ~1000 steps
         est.update(np.array([0.0, 1.0]), 1.0)
         assert np.isfinite(est.theta).all() and np.isfinite(est.P).all()
     assert est.n_divergences > 0

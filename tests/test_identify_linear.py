@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from companion.ident.identify import IdentConfig, Identifier, prime_scale
 from companion.core.state import ShipState
+from companion.formats.truth import to_ship_state
+from companion.ident.identify import IdentConfig, Identifier, prime_scale
 from sim_bridge.sim.manoeuvres import thesis_excitation
 from sim_bridge.sim.simulator import SimConfig, Simulator
-from companion.formats.truth import to_ship_state
 
 L, U0 = 175.0, 7.0
 # docs/containership.md sec. 2, order v r p phi
@@ -45,7 +45,7 @@ def eig_error(est: np.ndarray, true: np.ndarray) -> float:
                for p in itertools.permutations(range(len(true))))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def linear_states() -> tuple[ShipState, ...]:
     sim = Simulator(SimConfig(model="linear", rudder_limit_deg=20, integrator="rk4", step_s=0.2,
                               seed=0), thesis_excitation())

@@ -7,16 +7,16 @@ import math
 
 import numpy as np
 
+from companion.formats.truth import to_ship_state
 from companion.ident.identify import IdentConfig, Identifier
 from sim_bridge.sim.manoeuvres import TurningCircle, thesis_excitation
 from sim_bridge.sim.simulator import SimConfig, Simulator
-from companion.formats.truth import to_ship_state
 
 T_TURN = 240.0          # thesis_excitation: steady +20 deg from 240 s to 330 s
 T_F = 0.2 / (1 - 0.99)  # forgetting time constant, 20 s
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run():
     sim = Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20, step_s=0.2), thesis_excitation())
     states = [to_ship_state(s) for s in sim.run(600.0)]
@@ -72,7 +72,7 @@ def test_surge_settles_and_predicts():
 
 # ---- the default model: nonlinear steering terms, usability latch (companion.ident.identify) --------
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run_default():
     """Default identifier on the same data: per second (t, usable, converged), final model."""
     sim = Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20, step_s=0.2), thesis_excitation())
@@ -88,6 +88,7 @@ def run_default():
 def _steady_turn(m, delta_rad, U):
     """The model's steady turn (prime-I rates = 0, p' = 0) at rudder delta and speed U."""
     from scipy.optimize import fsolve
+
     from companion.ident.identify import LATERAL_TERMS
 
     k = (m.u0_mps / U) ** 2

@@ -8,10 +8,10 @@ import math
 import pytest
 
 from companion.core.mav import make_mav, mavlink
-from companion.inputs.mavlink import MavlinkConfig, MavlinkDecoder, ServoMap
 from companion.core.measurements import Kind
-from companion.filter.prefilter import PreFilter
 from companion.core.units import DEG
+from companion.filter.prefilter import PreFilter
+from companion.inputs.mavlink import MavlinkConfig, MavlinkDecoder, ServoMap
 
 M = mavlink
 

@@ -8,9 +8,9 @@ import math
 import pytest
 
 from companion.core.measurements import Kind
-from companion.inputs.nmea import NmeaConfig, NmeaParser
-from companion.formats.nmea_log import nmea_checksum
 from companion.core.units import DEG, KNOT_MPS
+from companion.formats.nmea_log import nmea_checksum
+from companion.inputs.nmea import NmeaConfig, NmeaParser
 
 
 def s(body: str) -> str:

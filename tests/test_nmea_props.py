@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import math
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from companion.core.measurements import Kind
-from companion.inputs.nmea import ANNOTATIONS, NmeaParser
 from companion.formats.nmea_log import nmea_checksum
+from companion.inputs.nmea import ANNOTATIONS, NmeaParser
 
 TYPES = ["HDT", "THS", "HDG", "HDM", "ROT", "XDR", "HRM", "RSA", "ROR", "RPM", "GGA", "RMC",
          "VTG", "GLL", "VBW", "VHW", "VDR", "MWV", "ZDA", "GSV", "XYZ"]

@@ -8,9 +8,9 @@ from companion.io.recording import Recorder
 from companion.io.replay import iter_records
 from sim_bridge.io.bridge import Bridge
 from sim_bridge.io.faults import Faults
-from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.io.nmea_out import NmeaRenderer
 from sim_bridge.io.sensors import SensorSuite
+from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 EPOCH = 1700000000.0

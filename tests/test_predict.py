@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from companion.predict.predictor import DiscreteLinearModel, PredictConfig, Predictor, current_from
-from companion.formats.predictions import dumps, loads, PredictionWriter, read_predictions
-from companion.core.state import ShipState
 from companion.core.geo import LocalFrame
+from companion.core.state import ShipState
+from companion.formats.predictions import PredictionWriter, dumps, loads, read_predictions
+from companion.predict.predictor import DiscreteLinearModel, PredictConfig, Predictor, current_from
 
 # docs/containership.md sec. 2, dimensional at U0 = 7 m/s, state order v, r, p, phi
 A_DOC = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933],
@@ -43,10 +43,10 @@ def _state(**kw) -> ShipState:
 def linear_zigzag_runs():
     """Linear containership, 20 deg limit, true 20/20 zig-zag, current 290 deg / 1.5 kn:
     predictions every 25 s with the true model vs the simulator's held-order truth."""
+    from companion.formats.truth import to_ship_state
     from sim_bridge.sim.environment import current_ned
     from sim_bridge.sim.manoeuvres import get_scenario
     from sim_bridge.sim.simulator import SimConfig, Simulator
-    from companion.formats.truth import to_ship_state
 
     sim = Simulator(SimConfig(model="linear", rudder_limit_deg=20, current_set_deg=290,
                               current_drift_kn=1.5), get_scenario("zigzag20"))
@@ -238,11 +238,11 @@ def test_jsonl_roundtrip_and_deterministic(tmp_path):
 
 def test_fast_path_equals_identified_model_step():
     """The scalar fast path must reproduce companion.ident.identify's own later steps exactly."""
+    from companion.formats.truth import to_ship_state
     from companion.ident.identify import IdentConfig, Identifier
     from companion.predict.predictor import _fast_lateral
     from sim_bridge.sim.manoeuvres import get_scenario
     from sim_bridge.sim.simulator import SimConfig, Simulator
-    from companion.formats.truth import to_ship_state
 
     sim = Simulator(SimConfig(rudder_limit_deg=20), get_scenario("zigzag10"))
     ident = Identifier(IdentConfig())
@@ -265,6 +265,7 @@ def _prime_model(surge_e0=0.0, bias_roll=math.nan):
     rate zero (the prime-I state x' = (v/U, pL/U, rL/U, phi) is held) and a surge equation of
     constant acceleration ``surge_e0`` (scaled units: du/dt = e0 U0^2 / L)."""
     import dataclasses
+
     from companion.ident.identify import IdentConfig, Identifier
 
     ident = Identifier(IdentConfig())

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from companion.core.measurements import Kind, Measurement
-from companion.inputs.nmea import NmeaParser
-from companion.filter.prefilter import PreFilter
 from companion.core.units import DEG
-from sim_bridge.sim.manoeuvres import get_scenario
+from companion.filter.prefilter import PreFilter
+from companion.inputs.nmea import NmeaParser
 from sim_bridge.io.nmea_out import NmeaRenderer
 from sim_bridge.io.sensors import SensorSuite
+from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 UNIX0 = 1.7e9

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from companion.core.measurements import Kind
-from companion.inputs.nmea import NmeaConfig, NmeaParser
-from companion.filter.prefilter import PreFilter, PreFilterConfig
-from companion.io.replay import iter_records
 from companion.core.units import DEG, KNOT_MPS
+from companion.filter.prefilter import PreFilter, PreFilterConfig
+from companion.inputs.nmea import NmeaConfig, NmeaParser
+from companion.io.replay import iter_records
 
 REAL = Path(__file__).resolve().parent / "fixtures" / "real-nmea"
 FIX = Path(__file__).resolve().parent / "fixtures" / "nmea"

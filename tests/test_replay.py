@@ -12,13 +12,13 @@ from pathlib import Path
 import pytest
 
 from companion.core.mav import make_mav, mavlink
+from companion.core.state import ShipState
+from companion.filter.prefilter import PreFilter
+from companion.formats.nmea_log import nmea_checksum
 from companion.inputs.mavlink import MavlinkDecoder
 from companion.inputs.nmea import NmeaParser
-from companion.formats.nmea_log import nmea_checksum
-from companion.filter.prefilter import PreFilter
 from companion.io.recording import Recorder
 from companion.io.replay import ReplayError, iter_records, write_states_csv
-from companion.core.state import ShipState
 
 FIX = Path(__file__).resolve().parent / "fixtures" / "nmea"
 REAL = Path(__file__).resolve().parent / "fixtures" / "real-nmea"
@@ -50,7 +50,10 @@ def run_live(sess):
     p = make_mav(255, 190)
     st = []
     for t, kind, payload, _ in sess:
-        ms = par.parse(payload, t) if kind == "nmea" else [m for msg in p.parse_buffer(payload) for m in dec.decode(msg, t)]
+        if kind == "nmea":
+            ms = par.parse(payload, t)
+        else:
+            ms = [m for msg in p.parse_buffer(payload) for m in dec.decode(msg, t)]
         for m in ms:
             pf.add(m)
         st.extend(pf.poll(t))

@@ -5,11 +5,11 @@ between two forks is scored only when the helm did not move in between."""
 import numpy as np
 import pytest
 
-from companion.formats.predictions import Prediction, PredictionWriter
 from companion.eval.scoring import read_held, score
+from companion.formats.predictions import Prediction, PredictionWriter
+from sim_bridge.io.truth_out import TruthFiles
 from sim_bridge.sim.manoeuvres import Schedule
 from sim_bridge.sim.simulator import SimConfig, Simulator
-from sim_bridge.io.truth_out import TruthFiles
 
 N0 = 66.8523219694
 

@@ -9,13 +9,19 @@ import numpy as np
 import pytest
 
 from companion.core.units import kn_to_mps
-from sim_bridge.ships import containership as cs
 from sim_bridge.cli import main
+from sim_bridge.ships import containership as cs
 from sim_bridge.sim.held import held_paths, held_paths_arrays
-from sim_bridge.sim.manoeuvres import (Schedule, ShaftStep, TurningCircle, ZigZag, get_scenario,
-                                   list_scenarios, thesis_excitation)
+from sim_bridge.sim.manoeuvres import (
+    Schedule,
+    ShaftStep,
+    TurningCircle,
+    ZigZag,
+    get_scenario,
+    list_scenarios,
+    thesis_excitation,
+)
 from sim_bridge.sim.simulator import SimConfig, Simulator
-
 
 
 def _arr(samples, name):
@@ -57,7 +63,8 @@ def test_waves_seeded():
 
 def test_current_appears_in_ground_track_exactly():
     set_deg, drift_kn = 120.0, 2.0
-    cn, ce = kn_to_mps(drift_kn) * math.cos(math.radians(set_deg)), kn_to_mps(drift_kn) * math.sin(math.radians(set_deg))
+    cn = kn_to_mps(drift_kn) * math.cos(math.radians(set_deg))
+    ce = kn_to_mps(drift_kn) * math.sin(math.radians(set_deg))
     calm = Simulator(SimConfig(), TurningCircle(35.0)).run(300.0)
     cur = Simulator(SimConfig(current_set_deg=set_deg, current_drift_kn=drift_kn), TurningCircle(35.0)).run(300.0)
     t = _arr(cur, "t_s")
@@ -213,8 +220,8 @@ def test_builtins_and_thesis_excitation():
         if dc[k] != cur:
             runs.append((cur, (k - start) * 0.1))
             cur, start = dc[k], k
-    lens_pos = {round(l) for v, l in runs if v > 0}
-    lens_neg = {round(l) for v, l in runs if v < 0}
+    lens_pos = {round(dur_s) for v, dur_s in runs if v > 0}
+    lens_neg = {round(dur_s) for v, dur_s in runs if v < 0}
     assert len(lens_pos) >= 3 and len(lens_neg) >= 3 and min(lens_pos | lens_neg) <= 5
     assert len(set(_arr(out, "n_c_rpm"))) == 2          # an RPM change
     phi = np.degrees(_arr(out, "phi_rad"))

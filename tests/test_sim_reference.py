@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import math
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +35,7 @@ def test_every_reference_csv_has_a_case():
     assert stems <= set(CASES), f"reference files without a test case: {stems - set(CASES)}"
 
 
-@lru_cache(maxsize=None)
+@cache
 def _run(stem: str):
     model, lim, scen, dur = CASES[stem]
     sim = Simulator(SimConfig(model=model, rudder_limit_deg=lim, integrator="rk4", step_s=0.1),
@@ -46,7 +46,7 @@ def _run(stem: str):
     return {c: np.array([getattr(s, c) for s in out]) for c in cols}
 
 
-@lru_cache(maxsize=None)
+@cache
 def _ref(stem: str):
     return np.genfromtxt(REF / f"{stem}.csv.gz", delimiter=",", names=True)
 

@@ -8,9 +8,9 @@ import threading
 
 import pytest
 
+from sim_bridge.io.sitl_json import SitlJsonPhysics, parse_servo_packet, serve, state_json
 from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
-from sim_bridge.io.sitl_json import SitlJsonPhysics, parse_servo_packet, serve, state_json
 
 PKT = struct.Struct("<HHI16H")
 

@@ -90,7 +90,7 @@ def test_tcpin_server_takes_next_client():
     link = open_link(f"tcpin:127.0.0.1:{port}")
     try:
         assert link.wait_ready(2.0)
-        for k in range(2):
+        for _ in range(2):
             c = socket.create_connection(("127.0.0.1", port), timeout=2.0)
             c.sendall(b"$HEHDT,5.0,T\n$HEHDT,5.1")
             c.sendall(b",T\n")  # a line split across two segments

@@ -11,11 +11,11 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from companion.ident.identify import IdentConfig, Identifier
 from companion.core.state import ShipState
+from companion.formats.truth import to_ship_state
+from companion.ident.identify import IdentConfig, Identifier
 from sim_bridge.sim.manoeuvres import thesis_excitation
 from sim_bridge.sim.simulator import SimConfig, Simulator
-from companion.formats.truth import to_ship_state
 
 # docs/containership.md sec. 2 (order v r p phi), permuted to v p r phi
 _A = np.array([[-0.0229832, -2.77905, -0.0920590, -0.116933],
@@ -36,7 +36,7 @@ def eig_error(est, true=EIG_TRUE):
     return min(max(abs(est[list(p)] - true) / np.abs(true)) for p in itertools.permutations(range(4)))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def excited() -> tuple[ShipState, ...]:
     sim = Simulator(SimConfig(model="linear", rudder_limit_deg=20, step_s=0.2), thesis_excitation())
     return tuple(to_ship_state(s) for s in sim.run(T_EXCITE))

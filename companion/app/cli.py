@@ -42,7 +42,8 @@ def _add_output_args(p):
     p.add_argument("--config", metavar="FILE.toml", help="configuration file (companion config --example)")
     p.add_argument("--predictions", metavar="PATH", help="write predictions as JSON Lines")
     p.add_argument("--params-csv", dest="params_csv", metavar="PATH", help="identified parameters, one row per second")
-    p.add_argument("--states-csv", dest="states_csv", metavar="PATH", help="pre-filtered state vector at the estimator rate")
+    p.add_argument("--states-csv", dest="states_csv", metavar="PATH",
+                   help="pre-filtered state vector at the estimator rate")
     p.add_argument("--clock", choices=("receive", "source"),
                    help="time base: receive time (live ship) or the sender's clock (TAG c:, SYSTEM_TIME)")
     p.add_argument("--quiet", action="store_true", help="no status line (for services)")
@@ -63,8 +64,8 @@ def cmd_config(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from companion.io.replay import ReplayError
     from companion.app.replay_run import replay
+    from companion.io.replay import ReplayError
     cfg = _load(args)
     ident_state = None
     if args.model_file:
@@ -138,7 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--nmea", action="append", metavar="URL",
                     help="NMEA source, repeatable (default udpin:0.0.0.0:10110)")
     pr.add_argument("--no-nmea", action="store_true", help="no NMEA source")
-    pr.add_argument("--mavlink", metavar="URL", help="autopilot link (default tcp:127.0.0.1:5762, SITL SERIAL1; '' for none)")
+    pr.add_argument("--mavlink", metavar="URL",
+                    help="autopilot link (default tcp:127.0.0.1:5762, SITL SERIAL1; '' for none)")
     pr.add_argument("--out", action="append", metavar="URL", help="extra MAVLink output, e.g. udpout:127.0.0.1:14550")
     pr.add_argument("--nmea-out", dest="nmea_out", action="append", metavar="URL",
                     help="NMEA for chart plotters (own ship + predicted end point as WPL)")

@@ -14,12 +14,12 @@ from pathlib import Path
 
 from companion.app.configload import ConfigError, from_dict
 from companion.filter.current import CurrentConfig
+from companion.filter.observer import ObserverConfig
+from companion.filter.prefilter import PreFilterConfig
 from companion.ident.identify import IdentConfig
 from companion.inputs.mavlink import MavlinkConfig
 from companion.inputs.nmea import NmeaConfig
-from companion.filter.observer import ObserverConfig
 from companion.predict.predictor import PredictConfig
-from companion.filter.prefilter import PreFilterConfig
 
 
 @dataclass
@@ -92,7 +92,7 @@ class Config:
     predict: PredictConfig = field(default_factory=PredictConfig)
 
 
-def load_config(path: str | Path | None) -> "Config":
+def load_config(path: str | Path | None) -> Config:
     """Defaults, overlaid by the TOML file at ``path`` (if given)."""
     if not path:
         return Config()
@@ -102,7 +102,8 @@ def load_config(path: str | Path | None) -> "Config":
     except FileNotFoundError:
         raise ConfigError(f"config file {p} not found; create one with: companion config --example > {p}") from None
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"config file {p} is not valid TOML ({e}); compare with: companion config --example") from None
+        raise ConfigError(f"config file {p} is not valid TOML ({e}); "
+                          "compare with: companion config --example") from None
     return from_dict(Config, data)
 
 

@@ -21,10 +21,10 @@ import threading
 import time
 from pathlib import Path
 
-from companion.core.mav import mavlink, make_mav
+from companion.core.mav import make_mav, mavlink
 from companion.engine.pipeline import Pipeline
-from companion.io.recording import Recorder
 from companion.engine.sinks import Sinks
+from companion.io.recording import Recorder
 from companion.io.transports import LinkUrlError, open_link, parse_url
 
 log = logging.getLogger("companion")
@@ -160,7 +160,8 @@ def _interval_request(mav, target_sys: int, name: str, rate_hz: float):
 
 def _check_urls(cfg) -> str | None:
     """Every link URL parsed before anything starts: the first error as one line, or None."""
-    from companion.io.links import UrlError, parse_url as parse_out_url
+    from companion.io.links import UrlError
+    from companion.io.links import parse_url as parse_out_url
     try:
         for u in list(cfg.links.nmea) + ([cfg.links.mavlink] if cfg.links.mavlink else []) + list(cfg.links.out):
             parse_url(u)

@@ -7,8 +7,8 @@ import sys
 import time
 
 from companion.engine.pipeline import Pipeline
-from companion.io.replay import iter_records
 from companion.engine.sinks import Sinks
+from companion.io.replay import iter_records
 
 
 def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None) -> dict:

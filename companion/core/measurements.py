@@ -53,7 +53,7 @@ class Measurement(NamedTuple):
     kind: str
     values: tuple[float, ...]
     source: str = ""
-    index: int = 0
+    index: int = 0  # type: ignore[assignment]  # a field, shadowing tuple.index by design
 
     @property
     def value(self) -> float:

@@ -16,17 +16,17 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from companion.filter.current import CurrentEstimator
-from companion.ident.identify import Identifier
 from companion.core.mav import COMPANION_COMPID
-from companion.inputs.mavlink import MavlinkDecoder
-from companion.formats.nmea_log import parse_logged_line
-from companion.inputs.nmea import NmeaParser
-from companion.filter.observer import CurrentObserver
-from companion.predict.predictor import Predictor
-from companion.formats.predictions import Prediction
-from companion.filter.prefilter import PreFilter
 from companion.core.state import ShipState
+from companion.filter.current import CurrentEstimator
+from companion.filter.observer import CurrentObserver
+from companion.filter.prefilter import PreFilter
+from companion.formats.nmea_log import parse_logged_line
+from companion.formats.predictions import Prediction
+from companion.ident.identify import Identifier
+from companion.inputs.mavlink import MavlinkDecoder
+from companion.inputs.nmea import NmeaParser
+from companion.predict.predictor import Predictor
 
 
 @dataclass(frozen=True, slots=True)

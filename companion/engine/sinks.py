@@ -9,11 +9,11 @@ import logging
 import math
 from pathlib import Path
 
-from companion.formats.advisory import AdvisoryConfig, AdvisoryEncoder
 from companion.core.mav import mavlink
+from companion.engine.pipeline import Event
+from companion.formats.advisory import AdvisoryConfig, AdvisoryEncoder
 from companion.formats.nmea_advisory import NmeaAdvisory
 from companion.formats.params_csv import ParamsCsvWriter
-from companion.engine.pipeline import Event
 from companion.formats.predictions import PredictionWriter
 from companion.io.replay import states_csv_columns
 

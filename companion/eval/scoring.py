@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from companion.core.geo import LocalFrame
-from companion.predict.predictor import PredictConfig, Predictor
 from companion.formats.predictions import read_predictions
+from companion.predict.predictor import PredictConfig, Predictor
 
 HORIZONS_S = (30.0, 60.0, 120.0)
 

@@ -51,7 +51,7 @@ class CurrentEstimate:
     @staticmethod
     def from_ne(t_s: float, vn: float, ve: float, valid: bool, mode: str,
                 sway_mps: float = NAN, surge_mps: float = NAN,
-                sway_gps_mps: float = NAN) -> "CurrentEstimate":
+                sway_gps_mps: float = NAN) -> CurrentEstimate:
         return CurrentEstimate(t_s, vn, ve, math.degrees(math.atan2(ve, vn)) % 360.0,
                                mps_to_kn(math.hypot(vn, ve)), valid, mode, sway_mps, surge_mps,
                                sway_gps_mps)

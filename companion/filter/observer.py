@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.filter.current import CurrentEstimate
 from companion.core.state import ShipState
+from companion.filter.current import CurrentEstimate
 
 
 @dataclass

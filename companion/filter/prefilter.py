@@ -39,9 +39,9 @@ from scipy.stats import chi2
 from companion.core.geo import LocalFrame
 from companion.core.health import Health, HealthConfig
 from companion.core.measurements import Kind, Measurement
-from companion.inputs.sources import SourceSelector
 from companion.core.state import ShipState
 from companion.core.units import DEG, wrap_2pi, wrap_pi
+from companion.inputs.sources import SourceSelector
 
 NAN = math.nan
 

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import pynmea2
 
-from companion.formats.nmea_log import format_lat, format_lon
-from companion.formats.predictions import Prediction
 from companion.core.state import ShipState
 from companion.core.units import mps_to_kn
+from companion.formats.nmea_log import format_lat, format_lon
+from companion.formats.predictions import Prediction
 
 
 @dataclass
@@ -61,7 +61,7 @@ class NmeaAdvisory:
             la, ns = _lat(state.lat_deg)
             lo, ew = _lon(state.lon_deg)
             if unix_s is not None:
-                d = _dt.datetime.fromtimestamp(unix_s, _dt.timezone.utc)
+                d = _dt.datetime.fromtimestamp(unix_s, _dt.UTC)
                 hms, dmy = d.strftime("%H%M%S.") + f"{d.microsecond // 10000:02d}", d.strftime("%d%m%y")
             else:
                 hms = dmy = ""

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO
 
 # decimals per kind of number: lat/lon 1e-8 deg (~1 mm), angles 1e-3 deg, times 1e-3 s
 _DEC_LATLON = 8
@@ -101,12 +102,17 @@ def _f(x) -> float:
     return math.nan if x is None else float(x)
 
 
+def _point(pt) -> tuple[float, float, float, float, float]:
+    t, lat, lon, heading, roll = (_f(x) for x in pt)
+    return t, lat, lon, heading, roll
+
+
 def loads(line: str) -> Prediction:
     d = json.loads(line)
     return Prediction(
         t=_f(d["t"]), lat=_f(d["lat"]), lon=_f(d["lon"]), heading_deg=_f(d["heading_deg"]),
         model=str(d["model"]), valid=bool(d["valid"]),
-        path=[tuple(_f(x) for x in pt) for pt in d["path"]],
+        path=[_point(pt) for pt in d["path"]],
         max_roll_port_deg=_f(d["max_roll_port_deg"]), max_roll_stbd_deg=_f(d["max_roll_stbd_deg"]),
         current_set_deg=_f(d.get("current_set_deg")), current_drift_kn=_f(d.get("current_drift_kn")),
         end_heading_deg=_f(d.get("end_heading_deg")), horizon_s=_f(d.get("horizon_s")),
@@ -137,7 +143,7 @@ class PredictionWriter:
             self._f.close()
             self._f = None
 
-    def __enter__(self) -> "PredictionWriter":
+    def __enter__(self) -> PredictionWriter:
         return self
 
     def __exit__(self, *exc) -> None:

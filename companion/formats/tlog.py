@@ -46,7 +46,7 @@ class TlogWriter:
             self._f.close()
             self._f = None
 
-    def __enter__(self) -> "TlogWriter":
+    def __enter__(self) -> TlogWriter:
         return self
 
     def __exit__(self, *exc) -> None:

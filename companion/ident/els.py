@@ -225,7 +225,7 @@ class MisoEstimator:
                 "P": self.P.tolist(), "eps": self.eps.tolist(), "n_updates": self.n_updates}
 
     @classmethod
-    def from_dict(cls, d: dict, cfg: ElsConfig | None = None) -> "MisoEstimator":
+    def from_dict(cls, d: dict, cfg: ElsConfig | None = None) -> MisoEstimator:
         """Warm start. A given ``cfg`` wins over the stored one; sizes must match or P0 is used."""
         cfg = cfg if cfg is not None else ElsConfig(**d["cfg"])
         est = cls(int(d["n_base"]), cfg)

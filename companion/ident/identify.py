@@ -81,8 +81,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from companion.ident.els import ElsConfig, MisoEstimator
 from companion.core.state import ShipState
+from companion.ident.els import ElsConfig, MisoEstimator
 
 MODELS = {
     # kind: (outputs, model states), in the order v, p, r, phi
@@ -981,7 +981,7 @@ class Identifier:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict, cfg: IdentConfig | None = None) -> "Identifier":
+    def from_dict(cls, d: dict, cfg: IdentConfig | None = None) -> Identifier:
         """Warm start: estimates and P from ``d``; ``cfg`` (if given) wins, and estimators whose
         size changed with the config start fresh. The convergence flag restarts."""
         if cfg is None:

@@ -103,7 +103,7 @@ class Recorder:
             self._nmea.close()
             self._nmea = None
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, *exc) -> None:

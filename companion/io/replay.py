@@ -27,13 +27,14 @@ import csv
 import heapq
 import math
 import struct
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Iterable, Iterator, NamedTuple
+from typing import NamedTuple
 
 from companion.core.mav import make_mav
+from companion.core.state import ShipState
 from companion.formats.nmea_log import parse_logged_line
 from companion.io.recording import TUNNEL_NMEA, TUNNEL_NMEA_CONT, TUNNEL_TICK
-from companion.core.state import ShipState
 
 _TS = struct.Struct(">Q")
 
@@ -125,7 +126,7 @@ def _sod(hms: str) -> float:
 
 
 def _has_dated_clock(path) -> bool:
-    with open(path, "r", encoding="ascii", errors="replace") as fh:
+    with open(path, encoding="ascii", errors="replace") as fh:
         for line in fh:
             if ("RMC," in line or "ZDA," in line) and _clock_of(line.strip(), [0.0]) is not None:
                 return True
@@ -144,7 +145,7 @@ def iter_nmea_log(path: str | Path, source: str = "nmea0", max_span_s: float = 2
     date_s = [0.0]
     dated = _has_dated_clock(path)
     last_dt = 1.0
-    with open(path, "r", encoding="ascii", errors="replace", newline=None) as fh:
+    with open(path, encoding="ascii", errors="replace", newline=None) as fh:
         for raw in fh:
             line = raw.strip()
             if not line or (line[0] == "#" and not line.startswith("#EC")):

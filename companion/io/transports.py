@@ -23,9 +23,9 @@ import queue
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 _log = logging.getLogger("companion.io.transports")
 
@@ -91,7 +91,7 @@ class Link:
         self.last_error = ""
         self.finished = False
 
-    def start(self) -> "Link":
+    def start(self) -> Link:
         self._thread = threading.Thread(target=self._run_guarded, name=f"link-{self.name}", daemon=True)
         self._thread.start()
         return self
@@ -255,7 +255,7 @@ class NmeaLink(Link):
                 while not self._stop.is_set():
                     try:
                         data = s.recv(65536)
-                    except socket.timeout:
+                    except TimeoutError:
                         continue
                     # a datagram is a set of whole lines; a missing final newline is implied
                     sp.feed(data if data.endswith(b"\n") else data + b"\n", self.clock())
@@ -273,7 +273,7 @@ class NmeaLink(Link):
         while not self._stop.is_set():
             try:
                 data = s.recv(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             if not data:
                 raise ConnectionError("peer closed the connection")
@@ -312,7 +312,7 @@ class NmeaLink(Link):
                 while not self._stop.is_set():
                     try:
                         c, _ = srv.accept()
-                    except socket.timeout:
+                    except TimeoutError:
                         continue
                     self._sock = c
                     self.connected = True

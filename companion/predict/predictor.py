@@ -43,11 +43,11 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from companion.filter.current import CurrentEstimate
 from companion.core.geo import LocalFrame
-from companion.formats.predictions import Prediction
 from companion.core.state import PredictionModel, ShipState
 from companion.core.units import DEG, mps_to_kn
+from companion.filter.current import CurrentEstimate
+from companion.formats.predictions import Prediction
 
 PREDICTORS = ("model", "dr", "ctrv")
 

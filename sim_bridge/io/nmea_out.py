@@ -210,7 +210,8 @@ class NmeaRenderer:
         if self.config.vhw:
             # heading: the last gyro heading (empty until there is one), as an integrated log
             kn = v["water_long_kn"]
-            out.append(sentence("VD", "VHW", [_opt(self._heading_deg, 1), "T", "", "M", _f(kn, 2), "N", _f(kn * 1.852, 2), "K"]))
+            out.append(sentence("VD", "VHW", [_opt(self._heading_deg, 1), "T", "", "M",
+                                              _f(kn, 2), "N", _f(kn * 1.852, 2), "K"]))
         return out
 
     def _current(self, r: SensorReading, unix_s: float) -> list[str]:

@@ -15,9 +15,9 @@ in time order, it returns the readings that fell due.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 
@@ -76,7 +76,7 @@ class SensorConfig:
     rudder_bias_deg: float = 0.0
     roll_bias_deg: float = 0.0
 
-    def with_spec(self, name: str, **changes) -> "SensorConfig":
+    def with_spec(self, name: str, **changes) -> SensorConfig:
         specs = dict(self.specs)
         specs[name] = replace(specs[name], **changes)
         return replace(self, specs=specs)

@@ -26,8 +26,8 @@ import math
 import socket
 import struct
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from sim_bridge.io.rover_mavlink import pwm_to_rpm, pwm_to_rudder_rad
 
@@ -167,7 +167,7 @@ def serve(core: SitlJsonPhysics, host: str = "0.0.0.0", port: int = 9002,
         while max_frames is None or core.frames < max_frames:
             try:
                 data, peer = sock.recvfrom(2048)
-            except socket.timeout:
+            except TimeoutError:
                 idle += sock.gettimeout()
                 if idle_timeout_s is not None and idle >= idle_timeout_s:
                     break
@@ -192,7 +192,7 @@ def _run(args: argparse.Namespace) -> int:
         args.scenario = "straight"
     try:
         from sim_bridge import cli
-        build = getattr(cli, "build_simulator")
+        build = cli.build_simulator
         build(args)  # validate options once, with a clear error
     except Exception as e:  # noqa: BLE001 - any option error becomes one line, no traceback
         if isinstance(e, SystemExit) and not isinstance(e.code, str):

@@ -3,8 +3,8 @@ the sensor bridge, so a streamed run leaves the same truth files as a plain one.
 
 from __future__ import annotations
 
-from sim_bridge.sim.held import HELD_COLUMNS
 from companion.formats.truth import TruthSample
+from sim_bridge.sim.held import HELD_COLUMNS
 
 
 def _fmt(x: float) -> str:

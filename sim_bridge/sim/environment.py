@@ -70,7 +70,7 @@ class WaveDisturbance:
             self.tau_K = self._aK * self.tau_K + self._bK * float(e[0])
             self.tau_N = self._aN * self.tau_N + self._bN * float(e[1])
 
-    def copy(self) -> "WaveDisturbance":
+    def copy(self) -> WaveDisturbance:
         """Independent copy continuing the same random sequence (for forks)."""
         c = WaveDisturbance.__new__(WaveDisturbance)
         c.enabled = self.enabled

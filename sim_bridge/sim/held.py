@@ -8,8 +8,8 @@ helm is reversed within the horizon). Forks continue the wave sequence of the ma
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 

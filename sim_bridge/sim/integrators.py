@@ -8,7 +8,7 @@ truth runs use classical RK4 at h = 0.1 s with the same input in all four stages
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 Deriv = Callable[..., list]
 

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Protocol, Sequence
+from typing import Protocol
 
 _EPS_T = 1e-6   # time tolerance: t = k*h may land a hair below a schedule time
 
@@ -142,7 +143,7 @@ class Schedule:
         return math.radians(d), n
 
     @classmethod
-    def from_csv(cls, path: str | Path) -> "Schedule":
+    def from_csv(cls, path: str | Path) -> Schedule:
         """Read ``t_s,rudder_deg[,rpm]`` rows (a header line and ``#`` comments allowed)."""
         rows = []
         with open(path, newline="") as fh:

@@ -14,11 +14,11 @@ import math
 from dataclasses import dataclass, field
 
 from companion.core.geo import LocalFrame
+from companion.formats.truth import NAN, TruthSample
 from sim_bridge.ships import containership as cs
 from sim_bridge.ships import lcontainer as lc
 from sim_bridge.sim.environment import WaveConfig, WaveDisturbance, current_ned, relative_wind
 from sim_bridge.sim.integrators import INTEGRATORS
-from companion.formats.truth import NAN, TruthSample
 
 MODELS = ("nonlinear", "linear")
 N0_RPM = 66.8523219694  # container.m straight-line equilibrium at 7.0 m/s (docs/containership.md 5.1)
@@ -268,7 +268,7 @@ class Simulator:
         return out
 
     # ------------------------------------------------------------------ forks
-    def fork(self) -> "Simulator":
+    def fork(self) -> Simulator:
         """Independent copy from the present state whose orders stay at their present values
         (the held-order truth, docs/design.md sec. 7b). Waves continue the same random sequence."""
         dc, nc = self.commands
