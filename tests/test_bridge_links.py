@@ -12,7 +12,7 @@ import pynmea2
 import pytest
 
 import companion.formats.nmea_types  # noqa: F401  (THS, HRM, ROR)
-from companion.io.links import TcpServerLink, UdpOutLink, UrlError, open_link, parse_url
+from companion.io.links import TcpServer, UdpOut, UrlError, open_link, parse_url
 from sim_bridge.io.bridge import Bridge, add_bridge_arguments, run_bridge
 from sim_bridge.io.nmea_out import NmeaRenderer
 from sim_bridge.io.sensors import SensorConfig, SensorSuite
@@ -26,10 +26,10 @@ def _nmea_bridge():
 
 
 def test_parse_url_defaults_and_errors():
-    assert parse_url("udpout:10.0.0.2").port == 10110
+    assert parse_url("udpout:10.0.0.2", default_port=10110).port == 10110
     assert parse_url("udpout:127.0.0.1:14550", default_port=1).port == 14550
     u = parse_url("serial:/dev/ttyUSB0:4800")
-    assert (u.kind, u.device, u.baud) == ("serial", "/dev/ttyUSB0", 4800)
+    assert (u.scheme, u.path, u.baud) == ("serial", "/dev/ttyUSB0", 4800)
     for bad in ("10110", "tcp-in:1:2", "udpout:host:notaport"):
         with pytest.raises(UrlError, match="type udpout:HOST:PORT"):
             parse_url(bad)
@@ -39,7 +39,7 @@ def test_udp_out_reaches_a_listener():
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
     rx.settimeout(2.0)
-    link = UdpOutLink("127.0.0.1", rx.getsockname()[1])
+    link = UdpOut("127.0.0.1", rx.getsockname()[1])
     b = _nmea_bridge()
     sent = 0
     for _ in range(20):
@@ -61,15 +61,15 @@ def test_udp_out_with_nobody_listening_never_raises():
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
-    link = UdpOutLink("127.0.0.1", port)
+    link = UdpOut("127.0.0.1", port)
     for _ in range(50):
         link.send(b"$HEHDT,1.0,T*00\r\n")
-        link.recv()
+        link.read()
     link.close()
 
 
 def test_tcp_server_survives_stalled_and_vanished_clients():
-    srv = TcpServerLink("127.0.0.1", 0, max_backlog=4096)
+    srv = TcpServer("127.0.0.1", 0, max_backlog=4096)
     good = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
     stall = socket.socket()
     stall.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
@@ -87,7 +87,7 @@ def test_tcp_server_survives_stalled_and_vanished_clients():
         for o in b.step():
             srv.send(o.data)
             n_out += 1
-        srv.recv()
+        srv.read()
         good.setblocking(False)
         try:
             while True:

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from companion.core.mav import make_mav, mavlink
-from companion.io.transports import LinkUrlError, open_link, parse_url
+from companion.io.links import LinkUrlError, parse_url
+from companion.io.readers import open_input as open_link
 
 FIX = Path(__file__).resolve().parent / "fixtures" / "nmea"
 
@@ -48,7 +49,6 @@ def test_udpin_lines_with_receive_times():
     port = free_port(socket.SOCK_DGRAM)
     link = open_link(f"udpin:127.0.0.1:{port}")
     try:
-        assert link.wait_ready(2.0)
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         t0 = time.time()
         tx.sendto(b"$HEHDT,10.0,T*1E\r\n$HEROT,60.0,A*1D\r\n", ("127.0.0.1", port))
@@ -89,7 +89,6 @@ def test_tcpin_server_takes_next_client():
     port = free_port()
     link = open_link(f"tcpin:127.0.0.1:{port}")
     try:
-        assert link.wait_ready(2.0)
         for _ in range(2):
             c = socket.create_connection(("127.0.0.1", port), timeout=2.0)
             c.sendall(b"$HEHDT,5.0,T\n$HEHDT,5.1")
@@ -116,7 +115,7 @@ def test_file_link_and_missing_serial_device():
 
 def test_mavlink_udpin_link_receives_messages():
     port = free_port(socket.SOCK_DGRAM)
-    link = open_link(f"udpin:127.0.0.1:{port}", kind="mavlink", source_system=1, source_component=191)
+    link = open_link(f"udpin:127.0.0.1:{port}", kind="mavlink")
     try:
         enc = make_mav(1, 1)
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

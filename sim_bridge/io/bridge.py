@@ -264,6 +264,17 @@ class Pacer:
         return max(0.0, target - now)
 
 
+def _read_all(link, max_reads: int = 64) -> bytes:
+    """What a link has now (never waits; bounded so a flood cannot stall the simulation)."""
+    chunks = []
+    for _ in range(max_reads):
+        data = link.read(0.0)
+        if not data:
+            break
+        chunks.append(data)
+    return b"".join(chunks)
+
+
 def run_bridge(sim, args: argparse.Namespace) -> int:
     """Run the bridge on ``sim`` until the run's duration ends (or Ctrl-C); exit code."""
     from companion.formats.nmea_log import format_signalk, format_tag_block
@@ -284,10 +295,14 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
         if args.speedup is not None and not args.speedup > 0:
             return fail(f"bad --speedup {args.speedup}: type a factor > 0, e.g. --speedup 10")
         for u in args.nmea_out:
-            nmea_links.append(open_link(u, default_port=NMEA_PORT, default_baud=4800))
+            nmea_links.append(open_link(u, default_port=NMEA_PORT, default_baud=4800,
+                                        serial_must_open=True))
         for u in args.mavlink_out:
             url, port = _mavlink_url(u)
-            mav_links.append(open_link(url, default_port=port, default_baud=115200))
+            mav_links.append(open_link(url, default_port=port, default_baud=115200,
+                                       serial_must_open=True))
+        if any(link.name.startswith("file:") for link in nmea_links + mav_links):
+            return fail("a file is not an output link: use --nmea-log PATH or --tlog PATH")
         if args.nmea_log:
             nlog = open(args.nmea_log, "w", encoding="ascii", newline="\n")
         if args.tlog:
@@ -336,12 +351,10 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
 
     try:
         while bridge.t_s < t_end - 1e-9:
-            for link in nmea_links + mav_links:
-                link.poll()
             for link in mav_links:
-                emit(bridge.feed_mavlink(link.recv()))
+                emit(bridge.feed_mavlink(_read_all(link)))
             for link in nmea_links:
-                link.recv()  # discard anything NMEA listeners send back
+                _read_all(link)  # discard anything NMEA listeners send back
             truth_files.record(sim)
             emit(bridge.step())
             w = pacer.wait_s(bridge.t_s)

@@ -1,0 +1,191 @@
+"""Reader threads for the live companion: each link (companion.io.links transport) gets one
+thread that blocks on its socket (``read`` with a timeout), cuts the bytes into NMEA lines or
+MAVLink messages (companion.io.framing) and puts ``Received(t_rx_s, link, payload)`` on a
+shared :class:`Inbox`. The live loop sleeps on ``Inbox.get(timeout)``: no polling, idle CPU
+near zero. ``t_rx_s`` is taken when the bytes arrive (``clock``, default ``time.time``).
+
+Output-only links (extra MAVLink outputs, NMEA for chart plotters) get a reader too, with
+``kind="discard"``: it keeps a TCP client reconnecting and a TCP server accepting, and throws
+away what the peers send.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import NamedTuple
+
+from companion.io.framing import LineSplitter, MavlinkFramer
+from companion.io.links import LinkUrl, Transport, open_link
+
+log = logging.getLogger("companion.io.readers")
+
+READ_TIMEOUT_S = 0.5  # how long a reader sleeps on its socket (also its stop latency)
+
+
+class Received(NamedTuple):
+    t_rx_s: float
+    link: int       # the link's index (InputLink.index)
+    payload: object  # NMEA line (bytes, no CR LF) or a pymavlink message
+
+
+class Inbox:
+    """The bounded queue all readers share. A full inbox (the loop stalled) drops the newest
+    item and counts it on the link that lost it; a file reader waits instead (a file has
+    no deadline)."""
+
+    def __init__(self, maxsize: int = 100_000) -> None:
+        self.q: queue.Queue = queue.Queue(maxsize=maxsize)
+
+    def get(self, timeout_s: float | None) -> Received | None:
+        """The next item, waiting at most ``timeout_s`` (None: nothing came)."""
+        try:
+            if timeout_s is not None and timeout_s <= 0:
+                return self.q.get_nowait()
+            return self.q.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def get_batch(self, timeout_s: float | None, max_items: int = 100_000) -> list[Received]:
+        """Everything available after waiting at most ``timeout_s`` for the first item."""
+        first = self.get(timeout_s)
+        if first is None:
+            return []
+        out = [first]
+        try:
+            while len(out) < max_items:
+                out.append(self.q.get_nowait())
+        except queue.Empty:
+            pass
+        return out
+
+
+class InputLink:
+    """One transport, its framing and its reader thread."""
+
+    def __init__(self, transport: Transport, kind: str, name: str, index: int = 0,
+                 inbox: Inbox | None = None, clock: Callable[[], float] = time.time) -> None:
+        if kind not in ("nmea", "mavlink", "discard"):
+            raise ValueError(f"unknown link kind {kind!r}: use 'nmea', 'mavlink' or 'discard'")
+        self.transport = transport
+        self.kind = kind
+        self.name = name
+        self.index = index
+        self.inbox = inbox or Inbox()
+        self.clock = clock
+        self.items = 0
+        self.dropped = 0           # inbox full
+        self.last_rx_s: float | None = None
+        self.finished = False
+        self._lines = LineSplitter() if kind == "nmea" else None
+        self._mav = MavlinkFramer() if kind == "mavlink" else None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._blocking_put = transport.__class__.__name__ == "FileSource"
+
+    @property
+    def url(self) -> str:
+        return self.transport.name
+
+    @property
+    def connected(self) -> bool:
+        return self.transport.connected
+
+    def start(self) -> InputLink:
+        self._thread = threading.Thread(target=self._run_guarded, name=f"link-{self.name}", daemon=True)
+        self._thread.start()
+        return self
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        self.transport.close()
+
+    def send(self, data: bytes) -> None:
+        """Best effort, never blocking (see the transport)."""
+        self.transport.send(data)
+
+    def status(self) -> dict:
+        st = self.transport.status()
+        st.update(name=self.name, url=self.url, items=self.items, dropped_queue_full=self.dropped,
+                  finished=self.finished,
+                  bad_bytes=self._mav.bad_bytes if self._mav is not None else 0)
+        return st
+
+    def drain(self, max_items: int = 100_000) -> list[tuple[float, object]]:
+        """(t_rx_s, payload) items waiting in a private inbox (tests, simple tools)."""
+        return [(r.t_rx_s, r.payload) for r in self.inbox.get_batch(0.0, max_items)]
+
+    # -- the thread --------------------------------------------------------------------------
+    def _put(self, t: float, payload) -> None:
+        item = Received(t, self.index, payload)
+        if self._blocking_put:
+            while not self._stop.is_set():
+                try:
+                    self.inbox.q.put(item, timeout=0.2)
+                    self.items += 1
+                    return
+                except queue.Full:
+                    continue
+            return
+        try:
+            self.inbox.q.put_nowait(item)
+            self.items += 1
+        except queue.Full:  # the loop stalled: drop the newest, count it
+            if self.dropped == 0:
+                log.warning("link %s: input queue full, dropping input", self.name)
+            self.dropped += 1
+
+    def _frame(self, data: bytes, t: float) -> None:
+        if self._lines is not None:
+            for line in self._lines.feed(data, datagram=self.transport.datagrams):
+                self._put(t, line)
+        elif self._mav is not None:
+            for m in self._mav.feed(data):
+                self._put(t, m)
+
+    def _run(self) -> None:
+        tr = self.transport
+        while not self._stop.is_set():
+            data = tr.read(READ_TIMEOUT_S)
+            if data:
+                t = self.clock()
+                self.last_rx_s = t
+                self._frame(data, t)
+            elif tr.finished:
+                if self._lines is not None:
+                    for line in self._lines.flush():
+                        self._put(self.clock(), line)
+                self.finished = True
+                return
+
+    def _run_guarded(self) -> None:
+        try:
+            self._run()
+        except Exception as e:  # noqa: BLE001 - a reader must never die silently
+            self.transport._fail("reader stopped", e)
+            self.finished = True
+
+
+def open_input(url: str | LinkUrl, kind: str = "nmea", name: str | None = None, index: int = 0,
+               inbox: Inbox | None = None, clock: Callable[[], float] = time.time,
+               start: bool = True, default_port: int | None = None,
+               default_baud: int | None = None) -> InputLink:
+    """Open a link and its reader. Raises LinkUrlError (bad URL, one line) or OSError (the
+    local end cannot be had); never for a peer that is not there yet."""
+    if kind not in ("nmea", "mavlink", "discard"):
+        raise ValueError(f"unknown link kind {kind!r}: use 'nmea', 'mavlink' or 'discard'")
+    hello = b"\r\n" if kind == "nmea" else b""  # an NMEA udpout source learns where to send
+    tr = open_link(url, default_port, default_baud, hello=hello)
+    link = InputLink(tr, kind, name or f"{kind}{index}", index, inbox, clock)
+    return link.start() if start else link
+
+
+__all__ = ["Inbox", "InputLink", "READ_TIMEOUT_S", "Received", "open_input"]
