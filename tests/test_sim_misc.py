@@ -102,7 +102,7 @@ def test_twin_equals_single_screw_with_halves():
 def test_linear_model_has_no_shaft_and_constant_surge():
     out = Simulator(SimConfig(model="linear"), ShaftStep(10.0, 0.5)).run(100.0)
     assert np.all(_arr(out, "u_mps") == 7.0)
-    assert np.all(_arr(out, "n_rpm") == SimConfig().n0_rpm)
+    assert np.all(_arr(out, "n_rpm") == Simulator().n0_rpm)
 
 
 def test_steady_rpm_equilibrium():
@@ -197,7 +197,7 @@ def test_schedule_piecewise_constant_and_csv(tmp_path):
     out = sim.run(30.0)
     dc, nc = _arr(out, "delta_c_rad"), _arr(out, "n_c_rpm")
     assert dc[99] == 0.0 and dc[100] == math.radians(5) and dc[200] == math.radians(-5)
-    assert nc[199] == SimConfig().n0_rpm and nc[200] == 60.0
+    assert nc[199] == Simulator().n0_rpm and nc[200] == 60.0
     f = tmp_path / "s.csv"
     f.write_text("t_s,rudder_deg,rpm\n0,0,\n10,5,\n20,-5,60\n")
     out2 = Simulator(SimConfig(), Schedule.from_csv(f)).run(30.0)

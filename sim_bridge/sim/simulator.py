@@ -1,4 +1,5 @@
-"""The truth simulator: containership model + integrator + environment + scenario (docs/simulator.md).
+"""The truth simulator: a ship of the fleet + integrator + environment + scenario
+(docs/simulator.md).
 
 Sans-I/O: a plain object advanced one fixed step at a time. At every sample the scenario's
 orders are decided from the state at t_k *before* the step and held over [t_k, t_k + h)
@@ -16,12 +17,18 @@ from dataclasses import dataclass, field
 from companion.core.geo import LocalFrame
 from companion.formats.truth import NAN, TruthSample
 from sim_bridge.ships import containership as cs
-from sim_bridge.ships import lcontainer as lc
+from sim_bridge.ships import kvlcc2 as kv
+from sim_bridge.ships.registry import SHIPS, ShipSpec, get_ship
 from sim_bridge.sim.environment import WaveConfig, WaveDisturbance, current_ned, relative_wind
 from sim_bridge.sim.integrators import INTEGRATORS
 
 MODELS = ("nonlinear", "linear")
+<<<<<<< HEAD
 N0_RPM = 66.8523219694  # container.m straight-line equilibrium at 7.0 m/s (docs/containership.md 5.1)
+=======
+N0_RPM = 66.8523219694  # container.m straight-line equilibrium at 7.0 m/s (containership.md 5.1)
+STOPPED_ERRORS = (cs.ShipStoppedError, kv.ShipStoppedError)
+>>>>>>> 323119a (WIP fleet: KVLCC2 MMG, Otter USV, ship registry with Froude scaling, simulator ship selection)
 
 
 class SimulationError(RuntimeError):
@@ -30,51 +37,88 @@ class SimulationError(RuntimeError):
 
 @dataclass
 class SimConfig:
-    """Simulator settings. Defaults = the reference truth runs (stock 10 deg rudder)."""
+    """Simulator settings. ``None`` = the ship's own default (docs/simulator.md "Fleet");
+    for the containership these are the reference truth runs (stock 10 deg rudder)."""
 
-    model: str = "nonlinear"            # "nonlinear" (container.m) | "linear" (Lcontainer.m)
-    rudder_limit_deg: float = cs.RUDDER_LIMIT_DEG
-    rudder_rate_dps: float = cs.RUDDER_RATE_DPS
+    model: str = "nonlinear"            # containership only: "nonlinear" | "linear" (Lcontainer.m)
+    ship: str = "containership"         # one of sim_bridge.ships.registry.SHIPS
+    scale: float = 1.0                  # Froude length ratio model/ship (1/50 for 1:50)
+    rudder_limit_deg: float | None = None
+    rudder_rate_dps: float | None = None
     integrator: str = "rk4"             # "rk4" | "rk2" | "euler"
-    step_s: float = 0.1
+    step_s: float | None = None
     current_set_deg: float = 0.0        # direction the current flows toward (deg true)
     current_drift_kn: float = 0.0
     waves: bool = False
     seed: int = 0
-    twin: bool = False                  # twin rudder / twin shaft (USCGC Healy-like)
+    twin: bool = False                  # twin rudder / twin shaft containership (USCGC Healy-like)
     origin_lat_deg: float = 36.6
     origin_lon_deg: float = -121.9
-    u0_mps: float = 7.0                 # initial surge (and U0 of the linear model)
-    n0_rpm: float = N0_RPM              # initial / nominal shaft speed
+    u0_mps: float | None = None         # initial surge (and U0 of the linear model)
+    n0_rpm: float | None = None         # initial / nominal shaft speed
     wind_speed_mps: float = 0.0
     wind_dir_deg: float = 0.0           # direction the true wind comes from (deg true)
     psi0_deg: float = 0.0               # initial heading
-    min_rpm: float = 1.0                # shaft orders below this are raised to it: container.m
-                                        # is undefined at n <= 0 (no astern, no stopped shaft)
+    min_rpm: float | None = None        # shaft orders below this are raised to it (container.m
+                                        # is undefined at n <= 0: no astern, no stopped shaft)
     wave: WaveConfig = field(default_factory=WaveConfig)
+
+    def spec(self) -> ShipSpec:
+        """The ship played (ValueError with a fix for an unknown name or bad scale)."""
+        name = self.ship
+        if self.model not in MODELS:
+            raise ValueError(f"unknown model {self.model!r}; use one of: {', '.join(MODELS)}")
+        if self.model == "linear":
+            if name not in ("containership", "lcontainer"):
+                raise ValueError(f"--model linear is the containership's Lcontainer.m; not for {name}")
+            name = "lcontainer"
+        if name not in SHIPS:
+            raise ValueError(f"unknown ship {name!r}; choose one of: {', '.join(SHIPS)}")
+        return get_ship(name, self.scale, self.twin)
+
+    def resolved(self) -> "SimConfig":
+        """A copy with every ``None`` replaced by the ship's default."""
+        sp = self.spec()
+        fill = {"rudder_limit_deg": sp.rudder_limit_deg, "rudder_rate_dps": sp.rudder_rate_dps,
+                "step_s": sp.step_s, "u0_mps": sp.u0_mps, "min_rpm": sp.n_min_rpm}
+        ch = {k: v for k, v in fill.items() if getattr(self, k) is None}
+        if self.n0_rpm is None:
+            u0 = self.u0_mps if self.u0_mps is not None else sp.u0_mps
+            ch["n0_rpm"] = sp.n0_rpm if u0 == sp.u0_mps else _steady_rpm(sp, u0)
+        return dataclasses.replace(self, **ch)
 
     def validate(self) -> None:
         """Raise ValueError with a one-line fix for an impossible setting."""
-        if self.model not in MODELS:
-            raise ValueError(f"unknown model {self.model!r}; use one of: {', '.join(MODELS)}")
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(f"unknown integrator {self.integrator!r}; use one of: {', '.join(INTEGRATORS)}")
-        if not (math.isfinite(self.step_s) and 0.0 < self.step_s <= 1.0):
-            raise ValueError(f"step {self.step_s} s out of range; use a step in (0, 1] s, e.g. 0.1")
-        if not (math.isfinite(self.rudder_limit_deg) and 0.0 < self.rudder_limit_deg <= 90.0):
-            raise ValueError(f"rudder limit {self.rudder_limit_deg} deg out of range; use (0, 90], e.g. 10 or 20")
-        if not (math.isfinite(self.rudder_rate_dps) and self.rudder_rate_dps > 0.0):
-            raise ValueError(f"rudder rate {self.rudder_rate_dps} deg/s must be > 0, e.g. 5")
-        if not (math.isfinite(self.u0_mps) and self.u0_mps > 0.0):
-            raise ValueError(f"initial speed {self.u0_mps} m/s must be > 0 (the model needs way on)")
-        if not (math.isfinite(self.n0_rpm) and 0.0 < self.n0_rpm <= cs.N_MAX_RPM):
-            raise ValueError(f"shaft speed {self.n0_rpm} rpm out of range; use (0, {cs.N_MAX_RPM:g}]")
-        if not (math.isfinite(self.min_rpm) and 0.0 < self.min_rpm <= self.n0_rpm):
-            raise ValueError(f"min_rpm {self.min_rpm} must be in (0, n0_rpm]")
+        sp = self.spec()
+        c = self.resolved()
+        if c.integrator not in INTEGRATORS:
+            raise ValueError(f"unknown integrator {c.integrator!r}; use one of: {', '.join(INTEGRATORS)}")
+        if not (math.isfinite(c.step_s) and 0.0 < c.step_s <= 1.0):
+            raise ValueError(f"step {c.step_s} s out of range; use a step in (0, 1] s, e.g. {sp.step_s:g}")
+        if not (math.isfinite(c.rudder_limit_deg) and 0.0 < c.rudder_limit_deg <= 90.0):
+            raise ValueError(f"rudder limit {c.rudder_limit_deg} deg out of range; use (0, 90], e.g. 10 or 20")
+        if not (math.isfinite(c.rudder_rate_dps) and c.rudder_rate_dps > 0.0):
+            raise ValueError(f"rudder rate {c.rudder_rate_dps} deg/s must be > 0, e.g. 5")
+        if not (math.isfinite(c.u0_mps) and c.u0_mps > 0.0):
+            raise ValueError(f"initial speed {c.u0_mps} m/s must be > 0 (the model needs way on)")
+        if not (math.isfinite(c.n0_rpm) and 0.0 < c.n0_rpm <= sp.n_max_rpm):
+            raise ValueError(f"shaft speed {c.n0_rpm} rpm out of range; use (0, {sp.n_max_rpm:g}]")
+        if not (math.isfinite(c.min_rpm) and c.min_rpm <= c.n0_rpm):
+            raise ValueError(f"min_rpm {c.min_rpm} must be <= n0_rpm")
         if not (math.isfinite(self.current_drift_kn) and self.current_drift_kn >= 0.0):
             raise ValueError(f"current drift {self.current_drift_kn} kn must be >= 0 (give the direction as set)")
         if not (math.isfinite(self.wind_speed_mps) and self.wind_speed_mps >= 0.0):
             raise ValueError(f"wind speed {self.wind_speed_mps} m/s must be >= 0")
+
+
+def _steady_rpm(sp: ShipSpec, u_mps: float) -> float:
+    """Straight-line shaft speed for surge ``u_mps`` (Froude-scaled like the ship)."""
+    from sim_bridge.ships import otter as ot
+    q = math.sqrt(sp.scale)
+    base = sp.name.split("@")[0]
+    fn = {"containership": cs.steady_n_rpm, "lcontainer": cs.steady_n_rpm,
+          "kvlcc2": kv.steady_n_rpm, "otter": ot.steady_n_rpm}[base]
+    return fn(u_mps / q) / q
 
 
 class _Hold:
@@ -102,15 +146,15 @@ class Simulator:
     def __init__(self, cfg: SimConfig | None = None, scenario=None) -> None:
         cfg = SimConfig() if cfg is None else cfg
         cfg.validate()
+        cfg = cfg.resolved()
         self.cfg = cfg
+        self.ship = sp = cfg.spec()
         self.h = float(cfg.step_s)
         self._integrate = INTEGRATORS[cfg.integrator]
-        self.linear = cfg.model == "linear"
-        self.twin = bool(cfg.twin)
-        if self.linear:
-            self._f = lc.xdot
-        else:
-            self._f = cs.xdot_twin if self.twin else cs.xdot
+        self.linear = sp.linear_u0
+        self.twin = sp.shafts == 2
+        self.rudderless = sp.rudders == 0
+        self._f = sp.xdot
         self._dmax = math.radians(cfg.rudder_limit_deg)
         self._ddmax = math.radians(cfg.rudder_rate_dps)
         self.current_n_mps, self.current_e_mps = current_ned(cfg.current_set_deg, cfg.current_drift_kn)
@@ -124,6 +168,7 @@ class Simulator:
             x.append(self.n0_rpm)
             if self.twin:
                 x += [0.0, self.n0_rpm]
+            x += list(sp.extra0)
         self._x = x
         self._k = 0
         if scenario is None:
@@ -190,16 +235,16 @@ class Simulator:
     def _sample(self, dc: float, nc: float) -> TruthSample:
         x = self._x
         u, v, r, north, east, psi, p, phi, delta = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]
+        U = math.sqrt(u * u + v * v)
         if self.linear:
             n = self.n0_rpm
-            U = math.sqrt(u * u + v * v)
-            delta2 = delta if self.twin else NAN
-            n2 = n if self.twin else NAN
+            delta2 = n2 = NAN
         else:
             n = x[9]
-            U = math.sqrt(u * u + v * v)
             delta2 = x[10] if self.twin else NAN
             n2 = x[11] if self.twin else NAN
+        if self.rudderless:
+            delta = delta2 = NAN
         cn, ce = self.current_n_mps, self.current_e_mps
         cps, sps, cph = math.cos(psi), math.sin(psi), math.cos(phi)
         vn = u * cps - v * cph * sps + cn
@@ -212,7 +257,7 @@ class Simulator:
         try:
             xd = self._f(x, *self._args(dc, nc))
             udot, vdot = xd[0], xd[1]
-        except cs.ShipStoppedError:
+        except STOPPED_ERRORS:
             udot = vdot = NAN
         return TruthSample(self._k * self.h, north, east, lat, lon, u, v, p, r, phi, psi, delta,
                            dc, n, nc, U, cn, ce, vn, ve, delta2, n2, ws, wa, udot, vdot)
