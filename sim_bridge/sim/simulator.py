@@ -23,12 +23,8 @@ from sim_bridge.sim.environment import WaveConfig, WaveDisturbance, current_ned,
 from sim_bridge.sim.integrators import INTEGRATORS
 
 MODELS = ("nonlinear", "linear")
-<<<<<<< HEAD
 N0_RPM = 66.8523219694  # container.m straight-line equilibrium at 7.0 m/s (docs/containership.md 5.1)
-=======
-N0_RPM = 66.8523219694  # container.m straight-line equilibrium at 7.0 m/s (containership.md 5.1)
 STOPPED_ERRORS = (cs.ShipStoppedError, kv.ShipStoppedError)
->>>>>>> 323119a (WIP fleet: KVLCC2 MMG, Otter USV, ship registry with Froude scaling, simulator ship selection)
 
 
 class SimulationError(RuntimeError):
