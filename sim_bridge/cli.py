@@ -17,7 +17,7 @@ from pathlib import Path
 
 from companion.formats.truth import TruthSample
 from sim_bridge.io.truth_out import TruthFiles
-from sim_bridge.ships.containership import ShipStoppedError
+from sim_bridge.ships.registry import SHIPS, get_ship, parse_scale
 from sim_bridge.sim.manoeuvres import (
     Schedule,
     ZigZag,
@@ -26,7 +26,7 @@ from sim_bridge.sim.manoeuvres import (
     get_scenario,
     list_scenarios,
 )
-from sim_bridge.sim.simulator import SimConfig, SimulationError, Simulator
+from sim_bridge.sim.simulator import STOPPED_ERRORS, SimConfig, SimulationError, Simulator
 
 PROG = "sim-bridge"
 # Scenarios written for the thesis' 20 deg rudder; the others default to the stock 10 deg.
@@ -68,18 +68,32 @@ def _positive(name: str):
     return conv
 
 
+def _scale(text: str) -> float:
+    try:
+        return parse_scale(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def add_sim_arguments(p: argparse.ArgumentParser) -> None:
     """The simulator options shared by ``run`` (and usable by other commands)."""
     p.add_argument("--scenario", metavar="NAME",
                    help=f"built-in manoeuvre: {', '.join(list_scenarios())}")
     p.add_argument("--schedule", metavar="CSV", help="rudder/RPM schedule file: rows t_s,rudder_deg[,rpm]")
-    p.add_argument("--model", choices=("nonlinear", "linear"), default="nonlinear")
+    p.add_argument("--ship", default="containership", metavar="NAME",
+                   help=f"ship to simulate: {', '.join(SHIPS)} (default containership)")
+    p.add_argument("--scale", type=_scale, default=1.0, metavar="1:N",
+                   help="Froude-scaled model of the ship, e.g. 1:50 (lengths x 1/50, times and "
+                        "speeds x 1/sqrt(50), rpm x sqrt(50))")
+    p.add_argument("--model", choices=("nonlinear", "linear"), default="nonlinear",
+                   help="containership: nonlinear container.m or linear Lcontainer.m")
     p.add_argument("--duration", type=_positive("--duration"), metavar="S",
                    help="simulated seconds (default: the scenario's)")
     p.add_argument("--rudder-limit", type=_positive("--rudder-limit"), metavar="DEG",
                    help="rudder angle limit (default 10 = stock container.m; 20 for 'thesis')")
     p.add_argument("--integrator", choices=("rk4", "rk2", "euler"), default="rk4")
-    p.add_argument("--step", type=_positive("--step"), default=0.1, metavar="S", help="step (default 0.1)")
+    p.add_argument("--step", type=_positive("--step"), metavar="S",
+                   help="integration step (default: the ship's, 0.1 s for the containership, x sqrt(scale))")
     p.add_argument("--current", type=_parse_current, metavar="SET,DRIFT",
                    help="constant current: set (deg true, toward) and drift (kn)")
     p.add_argument("--waves", action="store_true", help="first-order random roll/yaw wave moments")
@@ -90,6 +104,13 @@ def add_sim_arguments(p: argparse.ArgumentParser) -> None:
 def build_simulator(args: argparse.Namespace) -> Simulator:
     """Simulator from parsed options (also used by ``ardupilot-json``). Raises UsageError
     with a one-line message on bad options."""
+    ship_name = getattr(args, "ship", "containership") or "containership"
+    try:
+        spec = get_ship("lcontainer" if getattr(args, "model", "nonlinear") == "linear" and
+                        ship_name == "containership" else ship_name,
+                        getattr(args, "scale", 1.0) or 1.0, bool(getattr(args, "twin", False)))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     scen_name = getattr(args, "scenario", None)
     sched = getattr(args, "schedule", None)
     if sched:
@@ -104,15 +125,16 @@ def build_simulator(args: argparse.Namespace) -> Simulator:
             raise UsageError(f"give --scenario NAME (one of: {', '.join(list_scenarios())}) "
                              "or --schedule CSV")
         try:
-            scenario = get_scenario(scen_name)
+            scenario = get_scenario(scen_name, spec.time_s)
         except ValueError as e:
             raise UsageError(str(e)) from None
     limit = getattr(args, "rudder_limit", None)
-    if limit is None:
-        limit = 20.0 if scen_name in _LIMIT20 and not sched else 10.0
+    if limit is None and ship_name == "containership":
+        limit = 20.0 if scen_name in _LIMIT20 and not sched else None
     cur = getattr(args, "current", None) or (0.0, 0.0)
-    cfg = SimConfig(model=getattr(args, "model", "nonlinear"), rudder_limit_deg=limit,
-                    integrator=getattr(args, "integrator", "rk4"), step_s=getattr(args, "step", 0.1),
+    cfg = SimConfig(model=getattr(args, "model", "nonlinear"), ship=ship_name,
+                    scale=getattr(args, "scale", 1.0) or 1.0, rudder_limit_deg=limit,
+                    integrator=getattr(args, "integrator", "rk4"), step_s=getattr(args, "step", None),
                     current_set_deg=cur[0], current_drift_kn=cur[1],
                     waves=bool(getattr(args, "waves", False)), seed=getattr(args, "seed", 0),
                     twin=bool(getattr(args, "twin", False)))
@@ -122,12 +144,13 @@ def build_simulator(args: argparse.Namespace) -> Simulator:
         raise UsageError(str(e)) from None
 
 
-def _duration(args) -> float:
+def _duration(args, sim: Simulator | None = None) -> float:
     if args.duration is not None:
         return args.duration
+    unit = sim.ship.time_s if sim is not None else 25.0
     if args.schedule:
-        return 600.0
-    return default_duration_s(args.scenario)
+        return 24.0 * unit
+    return default_duration_s(args.scenario, unit)
 
 
 def _fmt(x: float) -> str:
@@ -162,12 +185,15 @@ def _summary(sim: Simulator, samples: list[TruthSample], label: str, scenario) -
     s0, s1 = samples[0], samples[-1]
     phis = [math.degrees(s.phi_rad) for s in samples]
     lines = [
+        f"ship {sim.ship.name} (L {sim.ship.length_m:g} m, U0 {sim.ship.u0_mps:.3g} m/s, "
+        f"L/U0 {sim.ship.time_s:.3g} s)",
         f"scenario {label}  model {sim.cfg.model}  {sim.cfg.integrator} h={sim.h:g} s  "
         f"rudder limit {sim.cfg.rudder_limit_deg:g} deg  duration {s1.t_s - s0.t_s:.1f} s",
         f"final position N {s1.north_m:.1f} m  E {s1.east_m:.1f} m  "
         f"(lat {s1.lat_deg:.6f}, lon {s1.lon_deg:.6f}; flat-earth NED from origin)",
         f"final speed U {s1.U_mps:.3f} m/s (u {s1.u_mps:.3f}, v {s1.v_mps:.3f})  "
-        f"SOG {math.hypot(s1.vn_mps, s1.ve_mps):.3f} m/s  shaft {s1.n_rpm:.2f} rpm",
+        f"SOG {math.hypot(s1.vn_mps, s1.ve_mps):.3f} m/s  shaft {s1.n_rpm:.2f} rpm"
+        + ("" if math.isnan(s1.n2_rpm) else f" / {s1.n2_rpm:.2f} rpm"),
         f"heading change {math.degrees(s1.psi_rad - s0.psi_rad):.2f} deg  "
         f"roll max {max(phis):.2f} deg  min {min(phis):.2f} deg",
     ]
@@ -180,7 +206,8 @@ def _summary(sim: Simulator, samples: list[TruthSample], label: str, scenario) -
 
 def _cmd_scenarios(args) -> int:
     for name in list_scenarios():
-        print(f"{name:14s} {default_duration_s(name):6.0f} s  {describe_scenario(name)}")
+        print(f"{name:15s} {default_duration_s(name, 1.0):5.1f} L/U0  {describe_scenario(name)}")
+    print("ships (--ship): " + ", ".join(SHIPS) + "; any of them Froude-scaled with --scale 1:N")
     return 0
 
 
@@ -194,7 +221,7 @@ def _cmd_run(args) -> int:
         bridge_requested = None
     if bridge_requested is not None and bridge_requested(args):
         return run_bridge(sim, args)
-    duration = _duration(args)
+    duration = _duration(args, sim)
     total = int(round(duration / sim.h))
     every = horizon = 0
     if args.held_truth_csv:
@@ -222,7 +249,7 @@ def _cmd_run(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description="Containership truth simulator and sensor bridge")
+    parser = _Parser(prog=PROG, description="Ship truth simulator (a fleet) and sensor bridge")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     ps = sub.add_parser("scenarios", help="list the built-in scenarios")
     ps.set_defaults(func=_cmd_scenarios)
@@ -262,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
-    except (ShipStoppedError, SimulationError) as e:
+    except (*STOPPED_ERRORS, SimulationError) as e:
         print(f"{PROG}: simulation stopped: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -126,16 +126,23 @@ def add_bridge_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--tlog", metavar="PATH", help="write the MAVLink sent as a .tlog")
     g.add_argument("--mavlink-rate", type=float, default=1.0, metavar="HZ",
                    help="default rate of every MAVLink message before any request (default 1, as Rover)")
-    g.add_argument("--steer-full-deg", type=float, default=20.0, metavar="DEG",
-                   help="rudder angle at steering PWM 2000 (1000 = minus it; default 20)")
-    g.add_argument("--rpm-full", type=float, default=160.0, metavar="RPM",
-                   help="shaft speed at throttle PWM 2000 (default 160)")
+    g.add_argument("--steer-full-deg", type=float, metavar="DEG",
+                   help="rudder angle at steering PWM 2000 (1000 = minus it; default: the ship's rudder "
+                        "limit, so the companion's [mavlink_in.servo] rudder_max_deg must equal it)")
+    g.add_argument("--rpm-full", type=float, metavar="RPM",
+                   help="shaft speed at throttle PWM 2000 (default: the ship's maximum, 160 for the "
+                        "containership)")
     p = parser.add_argument_group("pacing (default: --realtime with live outputs, --fast with logs only)")
     m = p.add_mutually_exclusive_group()
     m.add_argument("--realtime", action="store_true", help="pace to the wall clock")
     m.add_argument("--speedup", type=float, metavar="X", help="run X times faster than real time")
     m.add_argument("--fast", action="store_true", help="as fast as possible")
-    s = parser.add_argument_group("sensors (defaults after USCGC Healy, thesis app. E)")
+    s = parser.add_argument_group("sensors (defaults after USCGC Healy, thesis app. E; an ArduPilot "
+                                  "boat's for rudder-less craft)")
+    s.add_argument("--no-sensor", action="append", default=[], metavar="NAME[,NAME]",
+                   help="leave sensors out (repeatable): roll, doppler (VBW/VHW/VDR), rpm, rudder (RSA), "
+                        "rot, order (ROR), gps, heading; e.g. --no-sensor roll,doppler. "
+                        "'--no-sensor rudder' keeps the ROR order: a rudder-order-only bridge")
     s.add_argument("--no-noise", action="store_true", help="no white noise (bias, quantisation stay)")
     s.add_argument("--sensor-seed", type=int, default=0, metavar="N", help="sensor noise seed (default 0)")
     s.add_argument("--rudder-bias", type=float, default=0.0, metavar="DEG",
@@ -166,11 +173,16 @@ def bridge_requested(args: argparse.Namespace) -> bool:
 _SPEC_FIELD = {"rate": "rate_hz", "noise": "noise_std", "quantum": "quantum", "dropout": "dropout_prob"}
 
 
-def sensor_config_from_args(args: argparse.Namespace) -> SensorConfig:
-    """SensorConfig from the ``--sensor-*`` options (ValueError with a usable message)."""
-    cfg = SensorConfig(seed=getattr(args, "sensor_seed", 0), noise=not getattr(args, "no_noise", False),
-                       rudder_bias_deg=getattr(args, "rudder_bias", 0.0),
-                       roll_bias_deg=getattr(args, "roll_bias", 0.0))
+def sensor_config_from_args(args: argparse.Namespace, ship=None) -> SensorConfig:
+    """SensorConfig from the ``--no-sensor`` / ``--sensor-*`` options on the ship's default
+    suite (ValueError with a usable message)."""
+    kw = dict(seed=getattr(args, "sensor_seed", 0), noise=not getattr(args, "no_noise", False),
+              rudder_bias_deg=getattr(args, "rudder_bias", 0.0),
+              roll_bias_deg=getattr(args, "roll_bias", 0.0))
+    cfg = SensorConfig.for_ship(ship, **kw) if ship is not None else SensorConfig(**kw)
+    omit = [n.strip() for item in getattr(args, "no_sensor", []) or [] for n in item.split(",") if n.strip()]
+    if omit:
+        cfg = cfg.without(*omit)
     for what, fld in _SPEC_FIELD.items():
         for item in getattr(args, f"sensor_{what}", []) or []:
             name, sep, val = item.partition("=")
@@ -207,16 +219,25 @@ def fault_config_from_args(args: argparse.Namespace) -> FaultConfig:
                        stuck_rudder_end_s=en, seed=getattr(args, "fault_seed", 1))
 
 
+def servo_scale(sim, args: argparse.Namespace) -> tuple[float, float]:
+    """(rudder deg, rpm) at PWM 2000: the options, else the ship's rudder limit and top rpm."""
+    steer = getattr(args, "steer_full_deg", None) or sim.cfg.rudder_limit_deg
+    rpm = getattr(args, "rpm_full", None) or sim.ship.n_max_rpm
+    if not (math.isfinite(steer) and steer > 0 and math.isfinite(rpm) and rpm > 0):
+        raise ValueError("--steer-full-deg and --rpm-full must be positive, e.g. --steer-full-deg 20")
+    return steer, rpm
+
+
 def build_bridge(sim, args: argparse.Namespace, nmea: bool = True, mavlink: bool = True) -> Bridge:
     """A Bridge configured from parsed arguments (ValueError on bad option values)."""
     epoch = getattr(args, "start_epoch", DEFAULT_START_EPOCH)
     rate = getattr(args, "mavlink_rate", 1.0)
     if not rate > 0:
         raise ValueError(f"bad --mavlink-rate {rate}: type a rate in Hz > 0, e.g. --mavlink-rate 1")
-    rover = RoverEmulator(RoverConfig(default_rate_hz=rate, start_epoch_s=epoch,
-                                      steer_full_deg=getattr(args, "steer_full_deg", 20.0),
-                                      rpm_full=getattr(args, "rpm_full", 160.0))) if mavlink else None
-    return Bridge(sim, SensorSuite(sensor_config_from_args(args)) if nmea else None,
+    steer, rpm = servo_scale(sim, args)
+    rover = RoverEmulator(RoverConfig(default_rate_hz=rate, start_epoch_s=epoch, steer_full_deg=steer,
+                                      rpm_full=rpm, skid_steer=sim.rudderless)) if mavlink else None
+    return Bridge(sim, SensorSuite(sensor_config_from_args(args, getattr(sim, "ship", None))) if nmea else None,
                   NmeaRenderer() if nmea else None, rover, Faults(fault_config_from_args(args)),
                   start_epoch_s=epoch)
 
@@ -238,7 +259,7 @@ def _duration_s(sim, args) -> float:
     if isinstance(name, str) and not getattr(args, "schedule", None):
         try:
             from sim_bridge.sim.manoeuvres import default_duration_s
-            return float(default_duration_s(name))
+            return float(default_duration_s(name, sim.ship.time_s))
         except (ImportError, KeyError, ValueError):
             pass
     return math.inf

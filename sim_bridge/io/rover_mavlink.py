@@ -64,8 +64,9 @@ class RoverConfig:
     sysid: int = 1
     compid: int = 1
     default_rate_hz: float = 1.0
-    steer_full_deg: float = 20.0
+    steer_full_deg: float = 20.0        # the ship's rudder limit: PWM 2000 = full rudder
     rpm_full: float = 160.0
+    skid_steer: bool = False            # rudder-less: SERVO1/SERVO3 = ThrottleLeft/ThrottleRight
     start_epoch_s: float = 1700000000.0  # UNIX time of sim t = 0 (SYSTEM_TIME, GPS time)
     battery_mv: int = 12600
     override_timeout_s: float = OVERRIDE_TIMEOUT_S
@@ -89,6 +90,22 @@ def pwm_to_rudder_rad(pwm: float, steer_full_deg: float = 20.0) -> float:
 
 def rudder_rad_to_pwm(delta_rad: float, steer_full_deg: float = 20.0) -> int:
     return int(min(2000, max(1000, round(1500.0 + 500.0 * delta_rad / math.radians(steer_full_deg)))))
+
+
+def skid_mix(steer_rad: float, n_c_rpm: float, steer_full_deg: float,
+             rpm_full: float) -> tuple[float, float]:
+    """(port, stbd) shaft orders of a skid-steer boat from the steering order (a
+    rudder-equivalent angle, full differential at ``steer_full_deg``) and the throttle order:
+    ``n_c +- s * rpm_full`` clipped to +-rpm_full, as the simulator's Otter mixes them."""
+    x = max(-1.0, min(1.0, steer_rad / math.radians(steer_full_deg))) * rpm_full
+    return (max(-rpm_full, min(rpm_full, n_c_rpm + x)), max(-rpm_full, min(rpm_full, n_c_rpm - x)))
+
+
+def skid_unmix(port_rpm: float, stbd_rpm: float, steer_full_deg: float,
+               rpm_full: float) -> tuple[float, float]:
+    """Inverse of :func:`skid_mix`: (steering order rad, throttle rpm) from the two shafts."""
+    return ((port_rpm - stbd_rpm) / (2.0 * rpm_full) * math.radians(steer_full_deg),
+            0.5 * (port_rpm + stbd_rpm))
 
 
 def pwm_to_rpm(pwm: float, rpm_full: float = 160.0) -> float:
@@ -254,8 +271,12 @@ class RoverEmulator:
                                       0.0, 0.0)
         if name == "SERVO_OUTPUT_RAW":
             pw = [0] * 16
-            pw[0] = rudder_rad_to_pwm(s.delta_c_rad, c.steer_full_deg)
-            pw[2] = rpm_to_pwm(s.n_c_rpm, c.rpm_full)
+            if c.skid_steer:   # ArduPilot skid steering: SERVOn_FUNCTION 73 (left) / 74 (right)
+                port, stbd = skid_mix(s.delta_c_rad, s.n_c_rpm, c.steer_full_deg, c.rpm_full)
+                pw[0], pw[2] = rpm_to_pwm(port, c.rpm_full), rpm_to_pwm(stbd, c.rpm_full)
+            else:
+                pw[0] = rudder_rad_to_pwm(s.delta_c_rad, c.steer_full_deg)
+                pw[2] = rpm_to_pwm(s.n_c_rpm, c.rpm_full)
             return mav.servo_output_raw_encode(int(round(s.t_s * 1e6)) & 0xFFFFFFFF, 0, *pw)
         if name == "RPM":
             n2 = 0.0 if math.isnan(s.n2_rpm) else s.n2_rpm
@@ -264,4 +285,4 @@ class RoverEmulator:
 
 
 __all__ = ["RoverEmulator", "RoverConfig", "HelmOrder", "pwm_to_rudder_rad", "rudder_rad_to_pwm",
-           "pwm_to_rpm", "rpm_to_pwm", "MSG_NAMES"]
+           "pwm_to_rpm", "rpm_to_pwm", "skid_mix", "skid_unmix", "MSG_NAMES"]

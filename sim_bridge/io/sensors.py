@@ -65,6 +65,25 @@ def _default_specs() -> dict[str, SensorSpec]:
     }
 
 
+# --no-sensor names: what a bridge may lack, and the sensors each takes away
+OMITTABLE = {"roll": ("roll",), "doppler": ("log", "current"), "log": ("log", "current"),
+             "rpm": ("rpm",), "rudder": ("rudder",), "rot": ("rot",), "order": ("order",),
+             "gps": ("gps",), "heading": ("heading",)}
+
+
+def _small_craft_specs() -> dict[str, SensorSpec]:
+    """An ArduPilot boat's instruments (rudder-less small craft, e.g. the Otter): a noisy
+    magnetic compass (1 deg), MEMS gyro and AHRS roll, ESC shaft speeds, a 1 Hz GNSS; no
+    speed log, no rudder sensor, no rudder order (sensor properties: absolute figures)."""
+    return {
+        "heading": SensorSpec(10.0, 1.0, 0.0, 0.1),      # compass, deg
+        "rot": SensorSpec(10.0, 3.0, 0.0, 0.1),          # gyro, deg/min (0.05 deg/s)
+        "roll": SensorSpec(10.0, 0.1, 0.0, 0.01),        # AHRS, deg
+        "rpm": SensorSpec(5.0, 1.0, 0.0, 1.0),           # ESC telemetry, rev/min
+        "gps": SensorSpec(1.0, 0.5, 0.0, 0.0),           # m, 1 Hz GNSS
+    }
+
+
 @dataclass(frozen=True)
 class SensorConfig:
     """All sensors' settings. ``noise`` False turns white noise off everywhere (biases,
@@ -76,7 +95,27 @@ class SensorConfig:
     rudder_bias_deg: float = 0.0
     roll_bias_deg: float = 0.0
 
+    @classmethod
+    def for_ship(cls, spec, **kw) -> SensorConfig:
+        """The default instruments of a ship (sim_bridge.ships.registry.ShipSpec): a ship's
+        bridge (Healy set, without rudder sensors when it has no rudder) or, for a rudder-less
+        small craft, an ArduPilot boat's."""
+        if spec.rudders == 0:
+            return cls(specs=_small_craft_specs(), **kw)
+        return cls(**kw)
+
+    def without(self, *names: str) -> SensorConfig:
+        """This suite less the named sensors (``OMITTABLE`` names, e.g. "doppler")."""
+        drop: set[str] = set()
+        for n in names:
+            if n not in OMITTABLE:
+                raise ValueError(f"unknown sensor {n!r}; leave out any of: {', '.join(OMITTABLE)}")
+            drop.update(OMITTABLE[n])
+        return replace(self, specs={k: v for k, v in self.specs.items() if k not in drop})
+
     def with_spec(self, name: str, **changes) -> SensorConfig:
+        if name not in self.specs:
+            raise ValueError(f"sensor {name!r} is not fitted in this suite (left out, or the ship has none)")
         specs = dict(self.specs)
         specs[name] = replace(specs[name], **changes)
         return replace(self, specs=specs)

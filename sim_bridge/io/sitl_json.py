@@ -1,10 +1,12 @@
-"""ArduPilot SITL JSON physics backend (docs/protocols.md sec. 4.2 and 5): the containership as
-the physics of a real ``ardurover --model JSON``.
+"""ArduPilot SITL JSON physics backend (docs/protocols.md sec. 4.2 and 5): any ship of the
+fleet (``--ship``, default the containership) as the physics of a real ``ardurover --model JSON``.
 
 SITL sends binary servo packets ``'<HHI16H'`` (magic 18458; 32 channels ``'<HHI32H'``,
 magic 29569) to UDP 9002; we answer each new frame with one compact JSON state (no spaces,
 leading and trailing newline, ``velocity`` before anything named ``velocity_*``). Servo 1 ->
-rudder order, servo 3 -> shaft order (the same PWM map as rover_mavlink). Physics time
+rudder order, servo 3 -> shaft order (the same PWM map as rover_mavlink; PWM 2000 = the
+ship's rudder limit); a rudder-less ship (skid steering, SERVO1_FUNCTION 73 / SERVO3_FUNCTION
+74) takes servo 1 / 3 as the left / right throttle. Physics time
 advances 1/frame_rate per new frame; the simulator is stepped whenever physics time has
 passed its next step (so with ``--step`` = 1/SIM_RATE_HZ it is exactly one step per frame;
 with a coarser step the state is held between steps - the containership's time constants
@@ -29,7 +31,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from sim_bridge.io.rover_mavlink import pwm_to_rpm, pwm_to_rudder_rad
+from sim_bridge.io.rover_mavlink import pwm_to_rpm, pwm_to_rudder_rad, skid_unmix
 
 log = logging.getLogger(__name__)
 
@@ -91,14 +93,18 @@ def state_json(t_s: float, s, hold: bool = False) -> bytes:
 class SitlJsonPhysics:
     """Sans-I/O core: ``handle(datagram) -> reply bytes or None``."""
 
-    def __init__(self, make_sim: Callable[[], object], steer_full_deg: float = 20.0,
-                 rpm_full: float = 160.0, hold_s: float = 0.0, min_rpm: float = 10.0) -> None:
+    def __init__(self, make_sim: Callable[[], object], steer_full_deg: float | None = None,
+                 rpm_full: float | None = None, hold_s: float = 0.0, min_rpm: float | None = None) -> None:
         self._make_sim = make_sim
-        self.steer_full_deg = steer_full_deg
-        self.rpm_full = rpm_full
+        self.sim = sim = make_sim()
+        # PWM 2000 = the ship's rudder limit and top shaft speed unless told otherwise
+        self.steer_full_deg = steer_full_deg or sim.cfg.rudder_limit_deg
+        self.rpm_full = rpm_full or sim.ship.n_max_rpm
         self.hold_s = hold_s
-        self.min_rpm = min_rpm  # container.m cannot run at n <= 0: throttle idle = min_rpm
-        self.sim = make_sim()
+        self.skid = sim.rudderless   # SERVO1 / SERVO3 = ThrottleLeft / ThrottleRight
+        if min_rpm is None:  # container.m / MMG cannot run at n <= 0: throttle idle = 15 % n0
+            min_rpm = sim.cfg.min_rpm if sim.cfg.min_rpm < 0 else max(sim.cfg.min_rpm, 0.15 * sim.n0_rpm)
+        self.min_rpm = min_rpm
         self.sim_errors = 0
         self.t_s = 0.0
         self._last_count: int | None = None
@@ -133,7 +139,11 @@ class SitlJsonPhysics:
         dt = 1.0 / pkt.frame_rate_hz
         hold = self.t_s < self.hold_s
         pwm1, pwm3 = pkt.pwm[0], pkt.pwm[2]
-        if pwm1 > 0 or pwm3 > 0:  # 0 = channel not output yet (SITL booting)
+        if self.skid and pwm1 > 0 and pwm3 > 0:
+            dc, nc = skid_unmix(pwm_to_rpm(pwm1, self.rpm_full), pwm_to_rpm(pwm3, self.rpm_full),
+                                self.steer_full_deg, self.rpm_full)
+            self.sim.set_helm(delta_c_rad=dc, n_c_rpm=max(self.min_rpm, nc))
+        elif not self.skid and (pwm1 > 0 or pwm3 > 0):  # 0 = channel not output yet (SITL booting)
             self.sim.set_helm(
                 delta_c_rad=pwm_to_rudder_rad(pwm1, self.steer_full_deg) if pwm1 > 0 else None,
                 n_c_rpm=max(self.min_rpm, pwm_to_rpm(pwm3, self.rpm_full)) if pwm3 > 0 else None)
@@ -190,6 +200,8 @@ def _run(args: argparse.Namespace) -> int:
     # the autopilot steers through the servos: the scenario only sets the start (default straight)
     if getattr(args, "scenario", None) is None and not getattr(args, "schedule", None):
         args.scenario = "straight"
+    if getattr(args, "rudder_limit", None) is None and getattr(args, "ship", "containership") == "containership":
+        args.rudder_limit = 20.0   # PWM 2000 = 20 deg = the companion's default servo map
     try:
         from sim_bridge import cli
         build = cli.build_simulator
@@ -215,10 +227,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("ardupilot-json", help="serve ArduPilot SITL JSON physics (UDP 9002)")
     p.add_argument("--host", default="0.0.0.0", help="address to bind (default 0.0.0.0)")
     p.add_argument("--port", type=int, default=9002, help="UDP port to listen on (default 9002)")
-    p.add_argument("--steer-full-deg", type=float, default=20.0, metavar="DEG",
-                   help="rudder order at servo1 PWM 2000 (default 20)")
-    p.add_argument("--rpm-full", type=float, default=160.0, metavar="RPM",
-                   help="shaft order at servo3 PWM 2000 (default 160)")
+    p.add_argument("--steer-full-deg", type=float, metavar="DEG",
+                   help="rudder order at servo1 PWM 2000 (default: the ship's rudder limit; the "
+                        "containership runs with a 20 deg limit here, the companion's default map)")
+    p.add_argument("--rpm-full", type=float, metavar="RPM",
+                   help="shaft order at servo3 PWM 2000 (default: the ship's top rpm, 160 for the "
+                        "containership); rudder-less ships: SERVO1/SERVO3 = left/right throttle")
     p.add_argument("--hold-s", type=float, default=60.0, metavar="S",
                    help="hold the ship still this long so ArduPilot's EKF aligns (default 60)")
     try:

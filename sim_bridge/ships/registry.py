@@ -137,7 +137,7 @@ def _otter() -> ShipSpec:
         name="otter", title="Otter USV, 2 m catamaran, differential thrust (MSS otter.m)",
         length_m=ot.L, u0_mps=u0, n0_rpm=ot.steady_n_rpm(u0), n_max_rpm=ot.N_MAX_RPM,
         n_min_rpm=ot.N_MIN_RPM, rudder_limit_deg=35.0, rudder_rate_dps=1e3,
-        rudders=0, shafts=2, roll=True, step_s=0.02, xdot=ot.xdot, kinds=_OTTER,
+        rudders=0, shafts=2, roll=True, step_s=0.05, xdot=ot.xdot, kinds=_OTTER,
         extra0=tuple(ot.initial_extra()),
         source="MSS otter.m / Python Vehicle Simulator otter.py; checked in tests/test_fleet_ships.py")
 

@@ -35,12 +35,17 @@ class ZigZag:
     first: str = "stbd"
     start_s: float = 0.0
     rpm: float | None = None
+    rpm_ratio: float | None = None      # shaft order as a fraction of n0 (bound by the simulator)
     _sign: float = field(default=0.0, init=False, repr=False)
     _psi_ref: float | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.first not in ("stbd", "port"):
             raise ValueError(f"zig-zag first={self.first!r}; use 'stbd' or 'port'")
+
+    def bind(self, n0_rpm: float) -> None:
+        if self.rpm_ratio is not None:
+            self.rpm = self.rpm_ratio * n0_rpm
 
     def commands(self, t_s, truth, psi0_rad):
         if t_s < self.start_s - _EPS_T:
@@ -233,17 +238,54 @@ def thesis_excitation(n0_rpm: float | None = None) -> Schedule:
     return _ThesisSchedule(n0_rpm)
 
 
-_BUILTINS: dict[str, tuple[Callable[[], object], float, str]] = {
-    "zigzag10": (lambda: ZigZag(10.0, 10.0), 600.0, "10/10 zig-zag, starboard first"),
-    "zigzag20": (lambda: ZigZag(20.0, 20.0), 600.0, "20/20 zig-zag, starboard first"),
-    "zigzag20_port": (lambda: ZigZag(20.0, 20.0, first="port"), 600.0, "20/20 zig-zag, port first"),
-    "turn35": (lambda: TurningCircle(35.0), 600.0, "+35 deg rudder turning circle (stbd)"),
-    "turn_port20": (lambda: TurningCircle(-20.0), 600.0, "-20 deg (port) steady turn"),
-    "turn20": (lambda: TurningCircle(20.0), 600.0, "+20 deg (starboard) steady turn"),
-    "rpm_step": (lambda: ShaftStep(50.0, 0.6), 400.0, "straight, shaft to 0.6 n0 at 50 s"),
-    "thesis": (thesis_excitation, THESIS_DURATION_S, "thesis-style excitation (fig. 5.14/5.22)"),
-    "straight": (lambda: Schedule([(0.0, 0.0, None)], name="straight"), 600.0, "straight, rudder 0"),
+class Then:
+    """Scenario ``a`` until ``at_s``, then ``b`` (both bound to n0)."""
+
+    def __init__(self, a, b, at_s: float) -> None:
+        self.a, self.b, self.at_s = a, b, at_s
+
+    def bind(self, n0_rpm: float) -> None:
+        for x in (self.a, self.b):
+            if hasattr(x, "bind"):
+                x.bind(n0_rpm)
+
+    def commands(self, t_s, truth, psi0_rad):
+        return (self.a if t_s < self.at_s - _EPS_T else self.b).commands(t_s, truth, psi0_rad)
+
+
+def random_helm(time_unit_s: float, seed: int = 0, duration_units: float = 30.0,
+                max_rudder_deg: float = 20.0) -> Schedule:
+    """A seeded random helm: rudder orders uniform in +-``max_rudder_deg`` held 1-4 L/U0 each
+    (a helmsman's corrections and course changes), shaft at n0."""
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    rows, t = [(0.0, 0.0, None)], 2.0 * time_unit_s
+    while t < duration_units * time_unit_s:
+        rows.append((t, float(rng.uniform(-max_rudder_deg, max_rudder_deg)), None))
+        t += float(rng.uniform(1.0, 4.0)) * time_unit_s
+    return Schedule(rows, name=f"random_helm_seed{seed}")
+
+
+# name: (factory(time_unit_s L/U0), duration in L/U0, description). Times scale with the
+# ship: the containership's L/U0 = 25 s gives the reference runs' 600 s / 50 s.
+_BUILTINS: dict[str, tuple[Callable[[float], object], float, str]] = {
+    "zigzag10": (lambda T: ZigZag(10.0, 10.0), 24.0, "10/10 zig-zag, starboard first"),
+    "zigzag20": (lambda T: ZigZag(20.0, 20.0), 24.0, "20/20 zig-zag, starboard first"),
+    "zigzag20_port": (lambda T: ZigZag(20.0, 20.0, first="port"), 24.0, "20/20 zig-zag, port first"),
+    "turn35": (lambda T: TurningCircle(35.0), 24.0, "+35 deg rudder turning circle (stbd)"),
+    "turn35_pullout": (lambda T: Then(TurningCircle(35.0), Schedule([(0.0, 0.0, None)]), 15.0 * T), 30.0,
+                       "+35 deg turn for 15 L/U0, then rudder amidships (pull-out)"),
+    "turn_port20": (lambda T: TurningCircle(-20.0), 24.0, "-20 deg (port) steady turn"),
+    "turn20": (lambda T: TurningCircle(20.0), 24.0, "+20 deg (starboard) steady turn"),
+    "rpm_step": (lambda T: ShaftStep(2.0 * T, 0.6), 16.0, "straight, shaft to 0.6 n0 at 2 L/U0"),
+    "rpm_change": (lambda T: Then(ZigZag(10.0, 10.0), ZigZag(10.0, 10.0, start_s=12.0 * T, rpm_ratio=0.6),
+                                  12.0 * T), 30.0,
+                   "10/10 zig-zag; shaft to 0.6 n0 at 12 L/U0 (zig-zag restarts there)"),
+    "random_helm": (lambda T: random_helm(T), 30.0, "seeded random rudder orders held 1-4 L/U0"),
+    "thesis": (lambda T: thesis_excitation(), THESIS_DURATION_S / 25.0, "thesis-style excitation (fig. 5.14/5.22)"),
+    "straight": (lambda T: Schedule([(0.0, 0.0, None)], name="straight"), 24.0, "straight, rudder 0"),
 }
+CONTAINERSHIP_TIME_S = 25.0   # 175 m / 7 m/s
 
 
 def list_scenarios() -> list[str]:
@@ -254,8 +296,9 @@ def describe_scenario(name: str) -> str:
     return _lookup(name)[2]
 
 
-def default_duration_s(name: str) -> float:
-    return _lookup(name)[1]
+def default_duration_s(name: str, time_unit_s: float = CONTAINERSHIP_TIME_S) -> float:
+    """The scenario's length in seconds for a ship whose L/U0 is ``time_unit_s``."""
+    return _lookup(name)[1] * time_unit_s
 
 
 def _lookup(name: str):
@@ -265,6 +308,7 @@ def _lookup(name: str):
         raise ValueError(f"unknown scenario {name!r}; choose one of: {', '.join(_BUILTINS)}") from None
 
 
-def get_scenario(name: str):
-    """A fresh instance of the built-in scenario ``name`` (see :func:`list_scenarios`)."""
-    return _lookup(name)[0]()
+def get_scenario(name: str, time_unit_s: float = CONTAINERSHIP_TIME_S):
+    """A fresh instance of the built-in scenario ``name`` (see :func:`list_scenarios`), its
+    times scaled to a ship whose L/U0 is ``time_unit_s``."""
+    return _lookup(name)[0](time_unit_s)
