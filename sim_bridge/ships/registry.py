@@ -15,8 +15,8 @@ and L/U0 is the full-scale one to rounding.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Callable
 
 from sim_bridge.ships import containership as cs
 from sim_bridge.ships import kvlcc2 as kv
@@ -61,7 +61,7 @@ class ShipSpec:
         """L / U0, the ship's time unit."""
         return self.length_m / self.u0_mps
 
-    def scaled(self, s: float) -> "ShipSpec":
+    def scaled(self, s: float) -> ShipSpec:
         """This ship Froude-scaled by length ratio ``s`` (model/ship, e.g. 1/50)."""
         if not (math.isfinite(s) and 0.0 < s <= 1.0):
             raise ValueError(f"scale {s} out of range; give a model/ship length ratio in (0, 1], e.g. 1:50")

@@ -72,7 +72,7 @@ class SimConfig:
             raise ValueError(f"unknown ship {name!r}; choose one of: {', '.join(SHIPS)}")
         return get_ship(name, self.scale, self.twin)
 
-    def resolved(self) -> "SimConfig":
+    def resolved(self) -> SimConfig:
         """A copy with every ``None`` replaced by the ship's default."""
         sp = self.spec()
         fill = {"rudder_limit_deg": sp.rudder_limit_deg, "rudder_rate_dps": sp.rudder_rate_dps,
