@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     bridge = Bridge(sim, SensorSuite(), NmeaRenderer(), rover, Faults(), start_epoch_s=EPOCH)
     pipe = Pipeline(cfg, None)
     sinks = Sinks(cfg.outputs, sysid=1)
-    recorder = Recorder(out_dir / "companion.formats.tlog" if a.tlog else None, sysid=1)
+    recorder = Recorder(out_dir / "companion.tlog" if a.tlog else None, sysid=1)
     rx = make_mav(255, 190)  # the companion link's decoder
     gcs = make_mav(1, 191)
     # the companion's rate requests, as companion.app.live sends them once the vehicle is seen

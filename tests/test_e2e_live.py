@@ -58,7 +58,7 @@ def live(tmp_path_factory):
         _, pty_bridge, pty_companion = socat_pty_pair(procs)
         nmea_port, mav_port = free_port("udp"), free_port("tcp")
         listener = MavListener()
-        files = {k: tmp / v for k, v in dict(tlog="companion.formats.tlog", pred="predictions.jsonl",
+        files = {k: tmp / v for k, v in dict(tlog="companion.tlog", pred="predictions.jsonl",
                                              truth="truth.csv").items()}
         t0 = time.monotonic()
         comp = procs.start("companion", [

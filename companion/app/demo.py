@@ -38,7 +38,7 @@ def run_demo(out_dir: Path, duration_s: float = 720.0, speedup: float = 25.0,
 
     out_dir.mkdir(parents=True, exist_ok=True)
     nmea_port, mav_port = _free_port(socket.SOCK_DGRAM), _free_port()
-    files = {k: out_dir / v for k, v in dict(truth="truth.csv", held="held_truth.csv", tlog="companion.formats.tlog",
+    files = {k: out_dir / v for k, v in dict(truth="truth.csv", held="held_truth.csv", tlog="companion.tlog",
                                              pred="predictions.jsonl", params="params.csv",
                                              bridge_log="bridge.log", model="model.json").items()}
     cmd = [sys.executable, "-m", "sim_bridge", "run", "--scenario", scenario, "--rudder-limit", "20",
