@@ -11,6 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 from e2e_util import child_env, need
+from companion.app.config import Config, vessel_identity
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -89,7 +90,7 @@ def setup(tmp_path_factory):
     env = child_env(tmp)
     # A saved model is present, so a run that logs its warm start before checking its
     # arguments would show up as a second stderr line.
-    model = tmp / "state" / "companion" / "model-containership.json"
+    model = tmp / "state" / "companion" / f"model-{vessel_identity(Config())}.json"
     model.parent.mkdir(parents=True)
     model.write_text('{"version": 1}')
     busy = socket.socket(socket.AF_INET, socket.SOCK_STREAM)

@@ -61,7 +61,7 @@ def test_updates_only_at_low_turn_rate_and_rudder():
             used.append(s)
     assert used, "straight start must be used"
     for s in used:
-        assert abs(s.r_radps) <= math.radians(cfg.max_turn_rate_degps) + 1e-12
+        assert abs(s.r_radps) <= math.radians(est.cfg.max_turn_rate_degps) + 1e-12
         assert abs(s.delta_rad) <= math.radians(cfg.max_rudder_deg) + 1e-12
     assert 59.0 < used[-1].t_s < 62.0   # nothing once the turn is under way
     assert est.estimate.valid     # held through the turn

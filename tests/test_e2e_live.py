@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pytest
 
+from companion.app.config import Config, vessel_identity
 from companion.formats.predpath_decode import decode_named_float, decode_predpath
 from e2e_util import (
     MavListener,
@@ -218,7 +219,7 @@ def _tlog_records(path: Path) -> tuple[int, int]:
 def test_kill_9_then_restart_warm_starts_and_the_files_stay_readable(tmp_path):
     env = child_env(tmp_path)
     procs = Procs(tmp_path, env)
-    model = tmp_path / "state" / "companion" / "model-containership.json"
+    model = tmp_path / "state" / "companion" / f"model-{vessel_identity(Config())}.json"
     try:
         nmea_port, mav_port = free_port("udp"), free_port("tcp")
         procs.start("bridge", [
@@ -268,7 +269,6 @@ def test_kill_9_then_restart_warm_starts_and_the_files_stay_readable(tmp_path):
         digest_c = hashlib.sha256(after_kill).hexdigest()[:16]
         assert f"warm start from {model} (sha256 {digest_c})" in c.stderr()
         assert "does not fit" not in c.stderr() and "unreadable" not in c.stderr()
-        from companion.app.config import Config
         from companion.engine.pipeline import Pipeline
         state = json.loads(after_kill)
         pipe = Pipeline(Config(), state)

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from companion.core.measurements import Kind
+from companion.core.scale import ShipScale
 from companion.core.units import DEG, KNOT_MPS
 from companion.filter.prefilter import PreFilter, PreFilterConfig
 from companion.inputs.nmea import NmeaConfig, NmeaParser
@@ -65,12 +66,11 @@ def test_bg_zeus_sailing_yacht():
     assert stw.value == pytest.approx(6.6 * KNOT_MPS)
     wind = next(m for m in ms if m.kind == Kind.WIND_REL)
     assert wind.values == pytest.approx((13.0 * KNOT_MPS, 57.5 * DEG))
-    # replayed on its own RMC/ZDA clock and pre-filtered: 2.5 min of states, heading valid.
-    # A yacht's compass in a seaway, timed from the GPS clock only, needs looser noise
-    # figures than the containership defaults (those reject most of its headings).
-    pf = PreFilter(PreFilterConfig(heading_std_rad=0.5 * DEG, heading_jerk_psd=(1.0 * DEG) ** 2,
-                                   roll_std_rad=0.5 * DEG, roll_jerk_psd=(3.0 * DEG) ** 2,
-                                   rate_valid_std_radps=2.0 * DEG))
+    # replayed on its own RMC/ZDA clock and pre-filtered with the default settings and only
+    # the yacht's size given (L 12 m, U0 3 m/s: the motion figures follow L/U0 = 4 s; its
+    # magnetic compass gets the compass noise): 2.5 min of states, heading valid. With the
+    # containership's [ship] (L/U0 = 25 s) 18 % of the headings are gated out.
+    pf = PreFilter(PreFilterConfig(), ShipScale(12.0, 3.0))
     par = NmeaParser()
     states = []
     for r in iter_records([REAL / "gpsd-bundg_zeus_9.log"]):
@@ -79,10 +79,11 @@ def test_bg_zeus_sailing_yacht():
         states.extend(pf.poll(r.t_s))
     assert 140 * 5 <= len(states) <= 150 * 5
     ok = [s for s in states if s.ok("psi_rad", "r_radps", "u_mps", "lat_deg")]
-    assert len(ok) > 0.9 * len(states)
-    assert pf.rejected.get(Kind.HEADING, 0) < 0.01 * c["ok:HDG"]
+    assert len(ok) > 0.95 * len(states)
+    assert sum(s.ok("phi_rad") for s in states) > 0.95 * len(states)
+    assert pf.rejected.get(Kind.HEADING, 0) < 0.05 * c["ok:HDG"]
     # the yacht sails at ~5.5 kn (VHW 6.6 kn); yaw rates of a yacht stay below 10 deg/s
-    assert all(abs(s.r_radps) < 10 * DEG for s in ok)
+    assert sorted(abs(s.r_radps) for s in ok)[int(0.99 * len(ok))] < 8 * DEG
     assert 2.0 < sum(s.u_mps for s in ok) / len(ok) < 4.0
 
 

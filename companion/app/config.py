@@ -8,6 +8,8 @@ a commented TOML file with every default.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +33,10 @@ class ShipConfig:
     u0_mps: float = 7.0            # service speed U0
     rudders: int = 1               # 2 for twin-rudder ships (eq. 2.1 superposition)
     shafts: int = 1
-    doppler_log: bool = True       # speed log gives transverse water speed (VBW); else observer
+    # Sway through the water: unset = detected, from a transverse water-speed log (VBW) while
+    # one is valid, else from the observer on GPS and the model (every MAVLink-only boat);
+    # false = never use a log's transverse speed (a log known to be bad athwartships).
+    doppler_log: bool | None = None
 
     def __post_init__(self) -> None:
         if self.length_m <= 0 or self.u0_mps <= 0:
@@ -90,6 +95,19 @@ class Config:
     current: CurrentConfig = field(default_factory=CurrentConfig)
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     predict: PredictConfig = field(default_factory=PredictConfig)
+
+
+def vessel_identity(cfg: "Config", sysid: int | None = None) -> str:
+    """What a learned model belongs to, for its default file name: the ship's name, the
+    MAVLink system id when known (``links.sysid`` / ``mavlink_in.vehicle_sysid``) and a hash
+    of the settings that define the model's inputs and units ([ship], the servo map, the
+    model structure). A motorboat session with another [ship] or sysid never overwrites the
+    containership's model. E.g. ``containership-sys1-3f2a9c01``."""
+    name = "".join(c if c.isalnum() or c in "-_" else "_" for c in cfg.ship.name) or "ship"
+    defining = {"ship": dataclasses.asdict(cfg.ship), "servo": dataclasses.asdict(cfg.mavlink_in.servo),
+                "model": cfg.identify.model}
+    digest = hashlib.sha256(json.dumps(defining, sort_keys=True).encode()).hexdigest()[:8]
+    return f"{name}-sys{sysid}-{digest}" if sysid else f"{name}-{digest}"
 
 
 def load_config(path: str | Path | None) -> Config:

@@ -8,7 +8,8 @@ the input in receive order to the pipeline, records each item to the tlog with e
 time it feeds (so ``companion replay`` of that tlog gives the same predictions bit for bit),
 and sends the advisory MAVLink messages back on the autopilot link and the extra outputs.
 Advisory only: it never arms, changes mode or sends actuator commands; the one command it
-sends is MAV_CMD_SET_MESSAGE_INTERVAL (telemetry rates) when configured.
+sends is MAV_CMD_SET_MESSAGE_INTERVAL (telemetry rates) when configured, with
+PARAM_REQUEST_READ of SERVO1..4_FUNCTION (read-only: rudder or skid steering).
 """
 
 from __future__ import annotations
@@ -24,11 +25,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from companion.app.config import vessel_identity
 from companion.app.live_links import Input, LiveLinks, check_urls
 from companion.app.scheduler import Scheduler
 from companion.core.mav import COMPANION_COMPID, make_mav, mavlink
 from companion.engine.pipeline import Pipeline
 from companion.engine.sinks import Sinks
+from companion.inputs.mavlink import SERVO_FUNCTION_PARAMS
 from companion.io.links import LinkUrlError
 from companion.io.recording import Recorder
 
@@ -48,9 +51,10 @@ def quantise_time(t_s: float) -> float:
     return (int(round(t_s * 1e6)) & ~3) / 1e6
 
 
-def default_model_file(ship_name: str) -> Path:
+def default_model_file(identity: str) -> Path:
+    """``identity``: ``companion.app.config.vessel_identity``."""
     base = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state")
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in ship_name) or "ship"
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in identity) or "ship"
     return base / "companion" / f"model-{safe}.json"
 
 
@@ -113,6 +117,7 @@ def status_text(pipe: Pipeline, rates: dict[str, float]) -> str:
         parts.append(f"roll max P {p.max_roll_port_deg:.1f} S {p.max_roll_stbd_deg:.1f} deg")
     if cur.valid:
         parts.append(f"current {cur.set_deg:.0f}/{cur.drift_kn:.2f} kn ({cur.mode})")
+    parts.append(f"sway {pipe.sway_source}")
     parts.append("in " + " ".join(f"{k} {v:.0f}/s" for k, v in rates.items()))
     return " | ".join(parts)
 
@@ -187,10 +192,11 @@ class LiveSession:
 
     def _follow_vehicle(self, now: float) -> None:
         veh = self.pipe.mavlink.vehicle
-        if veh and veh.get("sysid") != self.vehicle_sysid and not self.cfg.links.sysid:
-            self.vehicle_sysid = veh["sysid"]
-            self.sinks.set_sysid(self.vehicle_sysid)
-            self._mav_enc = make_mav(self.vehicle_sysid, COMPANION_COMPID)
+        if veh and veh.get("sysid") != self.vehicle_sysid:
+            self.vehicle_sysid = veh["sysid"]  # the rate requests' target, whatever links.sysid says
+            if not self.cfg.links.sysid:
+                self.sinks.set_sysid(self.vehicle_sysid)
+                self._mav_enc = make_mav(self.vehicle_sysid, COMPANION_COMPID)
             log.info("vehicle: sysid %s type %s autopilot %s", self.vehicle_sysid, veh.get("type"),
                      veh.get("autopilot"))
             self.sched.request_now(now)
@@ -208,8 +214,12 @@ class LiveSession:
                 self.send([hb], quantise_time(now))
         if due.request:
             enc = self._mav_enc
-            self.send([interval_request(enc, self.vehicle_sysid, n, self.cfg.links.request_rate_hz).pack(enc)
-                       for n in REQUESTED_MESSAGES], quantise_time(now), autopilot_only=True)
+            reqs = [interval_request(enc, self.vehicle_sysid, n, self.cfg.links.request_rate_hz)
+                    for n in REQUESTED_MESSAGES]
+            if self.cfg.mavlink_in.servo.steering == "auto":  # read-only: how the boat steers
+                reqs += [mavlink.MAVLink_param_request_read_message(self.vehicle_sysid, 1, p.encode(), -1)
+                         for p in SERVO_FUNCTION_PARAMS]
+            self.send([m.pack(enc) for m in reqs], quantise_time(now), autopilot_only=True)
         if due.save:
             save_model(self.model_path, self.pipe)
         if due.status:
@@ -288,7 +298,8 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
         return 2
     # The saved model: loaded only once every argument has proved usable.
     out = cfg.outputs
-    model_path = Path(out.model_file) if out.model_file else default_model_file(cfg.ship.name)
+    model_path = (Path(out.model_file) if out.model_file else
+                  default_model_file(vessel_identity(cfg, cfg.links.sysid or cfg.mavlink_in.vehicle_sysid)))
     pipe = _make_pipeline(cfg, model_path, fresh)
     session = LiveSession(cfg, pipe, links, sinks, recorder, model_path, StatusLine(quiet))
     old_term = None

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from companion.core.mav import COMPANION_COMPID
+from companion.core.scale import ShipScale
 from companion.core.state import ShipState
 from companion.filter.current import CurrentEstimator
 from companion.filter.observer import CurrentObserver
@@ -49,15 +50,20 @@ class Pipeline:
         ship = cfg.ship
         ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
                                         h_s=1.0 / cfg.prefilter.rate_hz)
+        scale = ShipScale(ship.length_m, ship.u0_mps)  # settings in the ship's units (docs/design.md 3b)
         self.nmea = NmeaParser(cfg.nmea_in)
         self.mavlink = MavlinkDecoder(cfg.mavlink_in)
-        self.prefilter = PreFilter(cfg.prefilter)
+        self.prefilter = PreFilter(cfg.prefilter, scale)
         self.ident = (Identifier.from_dict(ident_state, ident_cfg) if ident_state
                       else Identifier(ident_cfg))
         self.warm_started = bool(ident_state)
-        self.no_doppler = not ship.doppler_log
-        observer = CurrentObserver(cfg.observer) if self.no_doppler else None
-        self.current = CurrentEstimator(cfg.current, observer=observer)
+        # Sway through the water: from a transverse water-speed log (VBW) while one is valid,
+        # else from the observer (thesis ch. VI), detected per state; doppler_log = false
+        # ignores a log's transverse speed altogether.
+        self.use_log_sway = ship.doppler_log is not False
+        self.sway_source = "none"      # "log" | "observer" | "none", in the status
+        self.current = CurrentEstimator(cfg.current, observer=CurrentObserver(cfg.observer, scale),
+                                        scale=scale)
         self.predictor = Predictor(cfg.predict)
         self.model = None
         self.last_state: ShipState | None = None
@@ -140,13 +146,20 @@ class Pipeline:
         ev = [Event("state", s.t_s, s)]
         self.n_states += 1
         self.last_state = s
-        if self.no_doppler and "v_mps" in s.valid:
+        if not self.use_log_sway and "v_mps" in s.valid:
             s = dataclasses.replace(s, valid=s.valid - {"v_mps"})  # ship.doppler_log = false
         est = self.current.update(s, self.model)
         s_id = s
-        if self.no_doppler and math.isfinite(est.sway_mps) and not s.ok("v_mps"):
+        sway = "log" if s.ok("v_mps") else "none"
+        if sway == "none" and math.isfinite(est.sway_mps):
             # No transverse log: the observer's sway stands in for it (thesis ch. VI).
             s_id = dataclasses.replace(s, v_mps=est.sway_mps, valid=s.valid | {"v_mps"})
+            sway = "observer"
+        if sway != self.sway_source and sway != "none":
+            text = ("PRED: sway from the Doppler log" if sway == "log"
+                    else "PRED: no transverse log, sway from the observer")
+            ev.append(Event("status", s.t_s, (text, False)))
+        self.sway_source = sway
         self.ident.update(s_id)
         self.predictor.observe(s)
         if s.t_s >= self._next_params:
@@ -180,5 +193,5 @@ class Pipeline:
     def status(self) -> dict:
         return {"prefilter": self.prefilter.status(), "nmea": dict(self.nmea.counts),
                 "states": self.n_states, "predictions": self.n_predictions,
-                "model": getattr(self.model, "status", "none"),
+                "model": getattr(self.model, "status", "none"), "sway": self.sway_source,
                 "current": self.current.estimate}

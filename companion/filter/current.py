@@ -29,6 +29,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from companion.core.scale import ScaledTable, ShipScale, resolve_scaled
 from companion.core.state import ShipState
 from companion.core.units import DEG, mps_to_kn
 
@@ -60,22 +61,41 @@ class CurrentEstimate:
 NO_CURRENT = CurrentEstimate(NAN, 0.0, 0.0, NAN, NAN, False, "none")
 
 
+# Ship-motion figures in the ship's units (docs/design.md sec. 3b), the containership's tuned
+# values (T = L/U0 = 25 s) made nondimensional: name -> (value, speed power, time power).
+_T0 = 25.0
+SCALED: ScaledTable = {
+    "max_turn_rate_degps": (0.1 * _T0, 0, 1),    # 2.5 deg per L/U0
+    "lowpass_tau_s": (20.0 / _T0, 0, -1),        # 0.8 L/U0
+    "gate_timeout_s": (120.0 / _T0, 0, -1),      # 4.8 L/U0
+    "max_age_s": (600.0 / _T0, 0, -1),           # 24 L/U0
+}
+
+
 @dataclass
 class CurrentConfig:
+    """Doppler-log current (eq. 4.14). Times and the turn-rate gate left unset (None) follow
+    the ship's L and U0 (``SCALED``, docs/design.md sec. 3b)."""
+
     window: int = 5                   # moving-average length, accepted samples (thesis: 5)
-    max_turn_rate_degps: float = 0.1  # update only below this |r|
-    max_rudder_deg: float = 2.0       # ... and below this |delta_R|
-    lowpass_tau_s: float = 20.0       # extra first-order smoothing after the average (0 = thesis)
-    gate_timeout_s: float = 120.0     # no quiet sample for this long: accept turning ones too
-    max_age_s: float = 600.0          # estimate invalid when no update for this long
+    max_turn_rate_degps: float | None = None  # update only below this |r|; containership 0.1
+    max_rudder_deg: float = 2.0       # ... and below this |delta_R| (an angle: scale free)
+    lowpass_tau_s: float | None = None   # extra first-order smoothing after the average (0 = thesis); containership 20
+    gate_timeout_s: float | None = None  # no quiet sample for this long: accept turning ones too; containership 120
+    max_age_s: float | None = None       # estimate invalid when no update for this long; containership 600
     use_roll: bool = True             # rotate with roll as well as heading
+
+    def resolved(self, scale: ShipScale | None = None) -> "CurrentConfig":
+        """A copy with every unset figure derived from ``scale`` (L, U0)."""
+        return resolve_scaled(self, SCALED, scale)
 
 
 class CurrentEstimator:
     """Feed every ``ShipState``; read ``estimate``."""
 
-    def __init__(self, cfg: CurrentConfig | None = None, observer=None) -> None:
-        self.cfg = cfg or CurrentConfig()
+    def __init__(self, cfg: CurrentConfig | None = None, observer=None,
+                 scale: ShipScale | None = None) -> None:
+        self.cfg = (cfg or CurrentConfig()).resolved(scale)
         self.observer = observer
         self._buf: deque[tuple[float, float]] = deque(maxlen=max(1, self.cfg.window))
         self._lp: tuple[float, float] | None = None

@@ -32,29 +32,52 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.core.scale import ScaledTable, ShipScale, resolve_scaled
 from companion.core.state import ShipState
 from companion.filter.current import CurrentEstimate
 
 
+# Ship-motion figures in the ship's units (docs/design.md sec. 3b), the containership's tuned
+# values (T = L/U0 = 25 s, U0 = 7 m/s) made nondimensional: name -> (value, speed power, time
+# power) for ShipScale.to_si. A random walk of q m/s/sqrt(s) is q^2 (m/s)^2/s: U0 / sqrt(T).
+_T0, _U00 = 25.0, 7.0
+SCALED: ScaledTable = {
+    "q_current_mps_per_sqrt_s": (0.0005 * _T0 ** 0.5 / _U00, 1, 0.5),
+    "q_sway_model_mps_per_sqrt_s": (0.015 * _T0 ** 0.5 / _U00, 1, 0.5),
+    "q_sway_free_mps_per_sqrt_s": (0.05 * _T0 ** 0.5 / _U00, 1, 0.5),
+    "sway_decay_tc_s": (30.0 / _T0, 0, -1),                  # 1.2 L/U0
+    "q_surge_mps_per_sqrt_s": (0.02 * _T0 ** 0.5 / _U00, 1, 0.5),
+    "init_std_mps": (1.0 / _U00, 1, 0),                       # 0.14 U0
+    "valid_std_mps": (0.05 / _U00, 1, 0),                     # 0.007 U0: 0.034 L over 4.8 L/U0
+}
+
+
 @dataclass
 class ObserverConfig:
-    gps_vel_std_mps: float = 0.05        # GPS Doppler velocity noise (per axis)
-    log_std_mps: float = 0.02            # longitudinal log noise
-    q_current_mps_per_sqrt_s: float = 0.0005  # current random walk (0.03 m/s per hour)
-    q_sway_model_mps_per_sqrt_s: float = 0.015   # model error on the sway step
-    q_sway_free_mps_per_sqrt_s: float = 0.05    # no model: sway random walk ...
-    sway_decay_tc_s: float = 30.0        # ... decaying toward 0 with this time constant
-    q_surge_mps_per_sqrt_s: float = 0.02
-    init_std_mps: float = 1.0
-    valid_std_mps: float = 0.05          # current std (per axis) below which it is valid
+    """No-Doppler observer. Sensor noise is absolute; the motion and current figures left
+    unset (None) follow the ship's L and U0 (``SCALED``, docs/design.md sec. 3b)."""
+
+    gps_vel_std_mps: float = 0.05        # GPS Doppler velocity noise (per axis): sensor
+    log_std_mps: float = 0.02            # longitudinal log noise: sensor
+    q_current_mps_per_sqrt_s: float | None = None     # current random walk; containership 0.0005 (0.03 m/s per hour)
+    q_sway_model_mps_per_sqrt_s: float | None = None  # model error on the sway step; containership 0.015
+    q_sway_free_mps_per_sqrt_s: float | None = None   # no model: sway random walk (0.05) ...
+    sway_decay_tc_s: float | None = None              # ... decaying toward 0 with this time constant (30 s)
+    q_surge_mps_per_sqrt_s: float | None = None       # containership 0.02
+    init_std_mps: float | None = None                 # containership 1.0
+    valid_std_mps: float | None = None   # current std (per axis) below which it is valid; containership 0.05
     use_roll: bool = True
+
+    def resolved(self, scale: ShipScale | None = None) -> "ObserverConfig":
+        """A copy with every unset figure derived from ``scale`` (L, U0)."""
+        return resolve_scaled(self, SCALED, scale)
 
 
 class CurrentObserver:
     """``update(state, model)`` -> CurrentEstimate (mode "observer", sway_mps, surge_mps)."""
 
-    def __init__(self, cfg: ObserverConfig | None = None) -> None:
-        self.cfg = cfg or ObserverConfig()
+    def __init__(self, cfg: ObserverConfig | None = None, scale: ShipScale | None = None) -> None:
+        self.cfg = (cfg or ObserverConfig()).resolved(scale)
         self.x: np.ndarray | None = None
         self.P = np.eye(4) * self.cfg.init_std_mps ** 2
         self._t = math.nan

@@ -39,52 +39,94 @@ from scipy.stats import chi2
 from companion.core.geo import LocalFrame
 from companion.core.health import Health, HealthConfig
 from companion.core.measurements import Kind, Measurement
+from companion.core.scale import ScaledTable, ShipScale, resolve_scaled
 from companion.core.state import ShipState
 from companion.core.units import DEG, wrap_2pi, wrap_pi
-from companion.inputs.sources import SourceSelector
+from companion.inputs.sources import SourceSelector, source_type
 
 NAN = math.nan
 
 
+# Motion settings in the ship's own units (docs/design.md sec. 3b): L, U0, T = L/U0. Each
+# is the containership's former absolute figure (T = 25 s, U0 = 7 m/s) made nondimensional, so
+# that ship keeps exactly its tuned values and every other ship gets the same figure in its
+# own units. name: (value in the ship's units, speed power, time power) for ShipScale.to_si.
+_T0, _U00 = 25.0, 7.0
+_COMPASS_TYPES = frozenset(("HDG", "HDM", "VFR_HUD"))
+SCALED: ScaledTable = {
+    # white jerk of heading / roll, rad^2 / T^5; white acceleration rate of u, v, U0^2 / T^5;
+    # white acceleration of the position filter, U0^2 / T^3
+    "heading_jerk_psd": ((0.02 * DEG) ** 2 * _T0 ** 5, 0, 5),        # 1.19
+    "roll_jerk_psd": ((0.1 * DEG) ** 2 * _T0 ** 5, 0, 5),            # 29.7
+    "speed_accdot_psd": (1e-4 * _T0 ** 5 / _U00 ** 2, 2, 5),         # 19.9
+    "position_acc_psd": (0.02 * _T0 ** 3 / _U00 ** 2, 2, 3),         # 6.38
+    # a rate is valid once its posterior std is below this (rad / T): 0.22 = 12.5 deg per T
+    "rate_valid_std_radps": (0.5 * DEG * _T0, 0, 1),
+    # ground velocity from positions alone is valid below this std (U0)
+    "vel_valid_std_mps": (0.5 / _U00, 1, 0),
+    # course over ground is noise below this speed (U0)
+    "cog_min_speed_mps": (0.2 / _U00, 1, 0),
+}
+
+
 @dataclass
 class PreFilterConfig:
-    """Pre-filter settings; noise figures are 1-sigma in SI units."""
+    """Pre-filter settings; noise figures are 1-sigma in SI units.
+
+    Measurement noise, plausibility limits and staleness are properties of the sensors and are
+    absolute. The process noise of the ship's motion, the rate-validity threshold and the
+    speed thresholds are left unset (None): ``resolved(scale)`` derives them from the ship's
+    L and U0 (``SCALED``; docs/design.md sec. 3b). A figure set here overrides the rule."""
 
     rate_hz: float = 5.0                 # estimator rate (thesis: h = 0.2 s)
     hold_back_s: float = 0.0             # live: emit only up to t_now - this (input latency)
     gate_prob: float = 0.9999            # chi2 gate probability
-    gate_reset_s: float = 3.0            # persistent rejection this long -> re-initialise
+    gate_reset_s: float = 3.0            # persistent rejection this long -> re-initialise (sensor glitch length)
     reinit_after_s: float = 5.0          # filter not updated this long -> restart on next data
     clock_jump_s: float = 30.0           # time steps larger than this restart the filters
     origin_lat_deg: float | None = None  # local NED origin; None = first accepted fix
     origin_lon_deg: float | None = None
-    # staleness (s) after which a state is flagged invalid (and a source loses priority)
+    # staleness (s) after which a state is flagged invalid (and a source loses priority):
+    # a sensor property (its output interval), not scaled
     stale_s: dict[str, float] = field(default_factory=lambda: {
         "heading": 1.5, "yaw_rate": 1.5, "roll": 1.5, "roll_rate": 1.5, "rudder": 1.5,
         "rudder_order": 5.0, "shaft_rpm": 3.5, "position": 1.9, "v_ground_ned": 1.9,
         "sog_cog": 1.9, "u": 3.5, "v": 3.5, "wind_rel": 5.0, "current": 5.0})
-    # measurement noise
+    # measurement noise: sensor properties (absolute)
     heading_std_rad: float = 0.12 * DEG  # 0.1 deg gyro noise + 0.1 deg quantisation
+    # magnetic compass (HDG, HDM) and whole-degree headings (VFR_HUD): a fluxgate's 0.1 deg
+    # resolution, deviation swing and, on a small craft, wave yaw the jerk model cannot follow
+    compass_heading_std_rad: float = 0.3 * DEG
     yaw_rate_std_radps: float = 0.05 * DEG
     roll_std_rad: float = 0.02 * DEG
     roll_rate_std_radps: float = 0.1 * DEG
     speed_std_mps: float = 0.02
-    position_std_m: float = 3.0
+    position_std_m: float = 3.0          # GPS (a sensor property: not scaled with the ship)
     vel_ground_std_mps: float = 0.1
-    # process noise: spectral densities of the white jerk / acceleration driving each filter
-    heading_jerk_psd: float = (0.02 * DEG) ** 2      # (rad/s^3)^2 s
-    roll_jerk_psd: float = (0.1 * DEG) ** 2
-    speed_accdot_psd: float = 1e-4                   # (m/s^3)^2 s
-    position_acc_psd: float = 0.02                   # (m/s^2)^2 s
-    # validity: a rate is valid only once its posterior std is below this
-    rate_valid_std_radps: float = 0.5 * DEG
-    # plausibility limits (reject beyond)
+    # the angle / rate / speed noise figures above are floors: each filter learns the actual
+    # measurement noise from its innovations over about this many updates (0 = fixed figures)
+    noise_adapt_updates: int = 20
+    # process noise: spectral densities of the white jerk / acceleration driving each filter;
+    # None = from [ship] (SCALED)
+    heading_jerk_psd: float | None = None      # (rad/s^3)^2 s; containership (0.02 deg)^2
+    roll_jerk_psd: float | None = None         # (rad/s^3)^2 s; containership (0.1 deg)^2
+    speed_accdot_psd: float | None = None      # (m/s^3)^2 s; containership 1e-4
+    position_acc_psd: float | None = None      # (m/s^2)^2 s; containership 0.02
+    # validity: a rate is valid only once its posterior std is below this (None = from [ship])
+    rate_valid_std_radps: float | None = None  # containership 0.5 deg/s
+    vel_valid_std_mps: float | None = None     # velocity from positions only; containership 0.5
+    cog_min_speed_mps: float | None = None     # COG valid above this SOG; containership 0.2
+    # plausibility limits (reject beyond): sensor ranges
     max_yaw_rate_radps: float = 6.0
     max_roll_rate_radps: float = 3.0
     max_rudder_rad: float = 60.0 * DEG
     max_rpm: float = 10000.0
     max_speed_mps: float = 40.0
     health: HealthConfig | None = None
+
+    def resolved(self, scale: ShipScale | None = None) -> "PreFilterConfig":
+        """A copy with every unset ship-motion figure derived from ``scale`` (L, U0)."""
+        return resolve_scaled(self, SCALED, scale)
 
 
 def _jerk_q(dt: float, q: float) -> np.ndarray:
@@ -105,7 +147,7 @@ class _Chain:
     with its own clock, chi2 gating and optional angle wrap of state 0."""
 
     def __init__(self, order: int, psd: float, init_var: tuple[float, ...], gate_prob: float,
-                 angle: bool = False) -> None:
+                 angle: bool = False, adapt_updates: int = 0) -> None:
         self.order = order
         self.psd = psd
         self.angle = angle
@@ -117,6 +159,10 @@ class _Chain:
         self.reject_since: list[float | None] = [None] * order  # per measured state
         self._gate = chi2.ppf(gate_prob, 1)
         self._H = [np.eye(1, order, i) for i in range(order)]
+        # measurement-noise adaptation per measured state (see ``update``)
+        self._adapt = 1.0 / adapt_updates if adapt_updates > 0 else 0.0
+        self._r_seen = [0.0] * order
+        self.r_scale = [1.0] * order
 
     def _F(self, dt: float) -> np.ndarray:
         if self.order == 3:
@@ -136,6 +182,8 @@ class _Chain:
         self.t_obs = [-math.inf] * self.order
         self.t_obs[i] = t
         self.reject_since = [None] * self.order
+        self._r_seen = [0.0] * self.order
+        self.r_scale = [1.0] * self.order
 
     def restart_state(self, t: float, i: int, z: float, var: float) -> None:
         """Another sensor took over state i (its own bias): restart that state on it."""
@@ -147,6 +195,8 @@ class _Chain:
         self.t_update = t
         self.t_obs[i] = t
         self.reject_since[i] = None
+        self._r_seen[i] = 0.0
+        self.r_scale[i] = 1.0
 
     def predict_to(self, t: float) -> None:
         dt = t - self.t
@@ -156,7 +206,16 @@ class _Chain:
 
     def update(self, t: float, i: int, z: float, var: float, gate_reset_s: float,
                reinit_after_s: float, switched: bool = False) -> str:
-        """Apply measurement of state i; returns 'init', 'ok' or 'rejected'."""
+        """Apply measurement of state i; returns 'init', 'ok' or 'rejected'.
+
+        ``var`` is the sensor's noise figure, a floor: the variance used is ``var`` times
+        ``r_scale[i]``, learned from the innovations (innovation-based adaptive estimation,
+        Mehra 1970): E[y^2] = P_ii + R, so the running mean of y^2 - P_ii over about
+        ``adapt_updates`` updates (each y^2 clipped at the gate) estimates the actual R. A
+        compass noisier than the figure, or timing jitter on a logged feed, then widens the
+        gate and smooths the rate instead of rejecting most headings."""
+        var0 = var
+        var = var0 * self.r_scale[i]
         self._meas_var = var
         if self.t is None or t - self.t_update > reinit_after_s:
             self.init(t, i, z)
@@ -170,6 +229,10 @@ class _Chain:
         if self.angle and i == 0:
             y = wrap_pi(y)
         s = self.kf.P[i, i] + var
+        if self._adapt > 0.0:
+            excess = min(y * y, self._gate * s) - self.kf.P[i, i]
+            self._r_seen[i] += self._adapt * (excess - self._r_seen[i])
+            self.r_scale[i] = max(1.0, self._r_seen[i] / var0)
         if y * y / s > self._gate:
             since = self.reject_since[i]
             if since is None:
@@ -288,8 +351,8 @@ class _CV2D:
 class PreFilter:
     """Measurements in, ShipState at ``rate_hz`` out. See the module docstring."""
 
-    def __init__(self, cfg: PreFilterConfig | None = None) -> None:
-        self.cfg = cfg or PreFilterConfig()
+    def __init__(self, cfg: PreFilterConfig | None = None, scale: ShipScale | None = None) -> None:
+        self.cfg = (cfg or PreFilterConfig()).resolved(scale)
         self.h_s = 1.0 / self.cfg.rate_hz
         self.health = Health("prefilter", self.cfg.health)
         self.sources = SourceSelector(self.cfg.stale_s)
@@ -311,10 +374,12 @@ class PreFilter:
     # -- set-up ------------------------------------------------------------------------------
     def _reset_filters(self) -> None:
         c = self.cfg
-        self.heading = _Chain(3, c.heading_jerk_psd, (10.0, (5 * DEG) ** 2, (1 * DEG) ** 2), c.gate_prob, angle=True)
-        self.roll = _Chain(3, c.roll_jerk_psd, (1.0, (5 * DEG) ** 2, (5 * DEG) ** 2), c.gate_prob)
-        self.u = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob)
-        self.v = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob)
+        n = c.noise_adapt_updates
+        self.heading = _Chain(3, c.heading_jerk_psd, (10.0, (5 * DEG) ** 2, (1 * DEG) ** 2), c.gate_prob,
+                              angle=True, adapt_updates=n)
+        self.roll = _Chain(3, c.roll_jerk_psd, (1.0, (5 * DEG) ** 2, (5 * DEG) ** 2), c.gate_prob, adapt_updates=n)
+        self.u = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob, adapt_updates=n)
+        self.v = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob, adapt_updates=n)
         self.pos = _CV2D(c)
         self.held: dict[tuple[str, int], tuple[float, tuple[float, ...]]] = {}
         self.sources.reset()
@@ -398,7 +463,9 @@ class PreFilter:
             return
         if kind == Kind.HEADING:
             if self.sources.offer("heading", kind, m.source, t):
-                self._chain(self.heading, t, 0, vals[0], c.heading_std_rad ** 2, kind, m)
+                std = (c.compass_heading_std_rad if source_type(m.source) in _COMPASS_TYPES
+                       else c.heading_std_rad)
+                self._chain(self.heading, t, 0, vals[0], std ** 2, kind, m)
         elif kind == Kind.YAW_RATE:
             if abs(vals[0]) > c.max_yaw_rate_radps:
                 return self._range(m)
@@ -536,9 +603,9 @@ class PreFilter:
             sog = math.hypot(vn, ve)
             f["sog_mps"] = sog
             f["cog_rad"] = wrap_2pi(math.atan2(ve, vn))
-            if g - p.t_vel <= st["sog_cog"] or (g - p.t_pos <= st["position"] and p.kf.P[1, 1] < 0.25):
+            if g - p.t_vel <= st["sog_cog"] or (g - p.t_pos <= st["position"] and p.kf.P[1, 1] < c.vel_valid_std_mps ** 2):
                 valid.update(("vn_mps", "ve_mps", "sog_mps"))
-                if sog > 0.2:  # course is noise at rest
+                if sog > c.cog_min_speed_mps:  # course is noise at rest
                     valid.add("cog_rad")
             if p.t_pos > -math.inf and self.frame is not None:
                 f["north_m"], f["east_m"] = n, e

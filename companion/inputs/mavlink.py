@@ -3,7 +3,8 @@
 Sans-I/O: ``MavlinkDecoder(cfg).decode(msg, t_rx_s)`` takes one pymavlink message object
 and its receive time. Decoded: HEARTBEAT (which vehicle), ATTITUDE, GLOBAL_POSITION_INT,
 GPS_RAW_INT, VFR_HUD, SERVO_OUTPUT_RAW (steering PWM -> rudder, throttle PWM -> shaft rpm
-through :class:`ServoMap`), RPM, ESC_TELEMETRY_1_TO_4. Our own companion's messages
+through :class:`ServoMap`; ThrottleLeft / ThrottleRight -> two shaft speeds on a skid-steer
+boat), PARAM_VALUE (SERVOn_FUNCTION: how the boat steers), RPM, ESC_TELEMETRY_1_TO_4. Our own companion's messages
 (compid 191) and other systems' are ignored and counted. Never raises.
 """
 
@@ -21,37 +22,66 @@ _NOT_VEHICLE_TYPES = {6, 18, 26, 27, 30}
 _AUTOPILOT_INVALID = 8
 
 
+# ArduPilot SERVOn_FUNCTION values (SRV_Channel.h) that say how a boat steers
+FUNC_GROUND_STEERING, FUNC_THROTTLE, FUNC_THROTTLE_LEFT, FUNC_THROTTLE_RIGHT = 26, 70, 73, 74
+# the parameters the live companion reads (PARAM_REQUEST_READ) to learn how the boat steers
+SERVO_FUNCTION_PARAMS = tuple(f"SERVO{n}_FUNCTION" for n in range(1, 5))
+
+
 @dataclass
 class ServoMap:
-    """Linear PWM -> actuator map (ArduPilot Rover: SERVO1 steering, SERVO3 throttle,
-    MIN 1000 / TRIM 1500 / MAX 2000; docs/protocols.md sec. 4.1). Steering above trim = stbd."""
+    """Linear PWM -> actuator map (ArduPilot Rover: MIN 1000 / TRIM 1500 / MAX 2000;
+    docs/protocols.md sec. 4.1). ArduPilot normalises (pwm - trim) / 500 to [-1, 1].
 
+    ``steering``:
+    - ``"rudder"``: SERVO1 GroundSteering (function 26) -> rudder angle, above trim = stbd,
+      ``rudder_max_deg`` at PWM max; SERVO3 Throttle (70) -> one shaft speed.
+    - ``"skid"``: a rudderless boat steered by differential thrust, ArduPilot's ThrottleLeft /
+      ThrottleRight (functions 73 / 74 on ``left_channel`` / ``right_channel``, SERVO1 / SERVO3
+      by default): two reversible shaft speeds, port = shaft 0, stbd = shaft 1, +-``rpm_max``
+      at PWM max / min.
+    - ``"auto"`` (default): "rudder" until the autopilot's SERVOn_FUNCTION parameters
+      (PARAM_VALUE, which the live companion asks for) show 73 and 74; then "skid" on those
+      channels.
+
+    The PWM of full rudder is the vessel's own figure: ArduPilot outputs an order in [-1, 1] and
+    the steering gear turns that into an angle the companion cannot see. ``rudder_max_deg``
+    must be the rudder angle at PWM 2000 on this vessel (``sim-bridge ardupilot-json`` maps
+    PWM 2000 to the simulated ship's rudder limit, 20 deg by default, the same as here). An
+    order beyond what the rudder reaches is learned by the model as saturation."""
+
+    steering: str = "auto"              # "auto" | "rudder" | "skid"
     steering_channel: int = 1
     throttle_channel: int = 3
+    left_channel: int = 1               # skid: ThrottleLeft (port)
+    right_channel: int = 3              # skid: ThrottleRight (stbd)
     pwm_min_us: float = 1000.0
     pwm_trim_us: float = 1500.0
     pwm_max_us: float = 2000.0
     rudder_max_deg: float = 20.0        # at pwm_max (and -rudder_max at pwm_min)
     rpm_max: float = 160.0              # at pwm_max; 0 rpm at trim
-    throttle_reverse: bool = False      # False: below trim = 0 rpm; True: astern, negative
+    throttle_reverse: bool = False      # False: below trim = 0 rpm; True: astern, negative (skid: always)
     steering_reversed: bool = False
 
-    def rudder_rad(self, pwm: float) -> float:
-        if pwm >= self.pwm_trim_us:
-            x = (pwm - self.pwm_trim_us) / (self.pwm_max_us - self.pwm_trim_us)
-        else:
-            x = (pwm - self.pwm_trim_us) / (self.pwm_trim_us - self.pwm_min_us)
-        x = max(-1.0, min(1.0, x))
-        return (-x if self.steering_reversed else x) * self.rudder_max_deg * DEG
+    def __post_init__(self) -> None:
+        if self.steering not in ("auto", "rudder", "skid"):
+            raise ValueError(f'mavlink_in.servo.steering must be "auto", "rudder" or "skid", got {self.steering!r}')
 
-    def rpm(self, pwm: float) -> float:
+    def _norm(self, pwm: float, reverse: bool = True) -> float:
         if pwm >= self.pwm_trim_us:
             x = (pwm - self.pwm_trim_us) / (self.pwm_max_us - self.pwm_trim_us)
-        elif self.throttle_reverse:
+        elif reverse:
             x = (pwm - self.pwm_trim_us) / (self.pwm_trim_us - self.pwm_min_us)
         else:
             x = 0.0
-        return max(-1.0, min(1.0, x)) * self.rpm_max
+        return max(-1.0, min(1.0, x))
+
+    def rudder_rad(self, pwm: float) -> float:
+        x = self._norm(pwm)
+        return (-x if self.steering_reversed else x) * self.rudder_max_deg * DEG
+
+    def rpm(self, pwm: float, reverse: bool | None = None) -> float:
+        return self._norm(pwm, self.throttle_reverse if reverse is None else reverse) * self.rpm_max
 
 
 @dataclass
@@ -75,6 +105,23 @@ class MavlinkDecoder:
         self.health = Health("mavlink_in", self.cfg.health)
         self.vehicle: dict | None = None  # {sysid, compid, type, autopilot, t_s}
         self._sysid = self.cfg.vehicle_sysid
+        self.servo_functions: dict[int, int] = {}   # channel -> SERVOn_FUNCTION (PARAM_VALUE)
+
+    def skid_channels(self) -> tuple[int, int] | None:
+        """(left, right) servo channels when the boat steers by differential thrust."""
+        sm = self.cfg.servo
+        if sm.steering == "skid":
+            return sm.left_channel, sm.right_channel
+        if sm.steering == "auto":
+            by_func = {f: ch for ch, f in sorted(self.servo_functions.items())}
+            if FUNC_THROTTLE_LEFT in by_func and FUNC_THROTTLE_RIGHT in by_func:
+                return by_func[FUNC_THROTTLE_LEFT], by_func[FUNC_THROTTLE_RIGHT]
+        return None
+
+    @property
+    def steering_mode(self) -> str:
+        """"skid" or "rudder": how the servo outputs are read now (for the status)."""
+        return "skid" if self.skid_channels() else "rudder"
 
     @property
     def counts(self) -> dict[str, int]:
@@ -156,9 +203,25 @@ class MavlinkDecoder:
         # heading only (1 deg resolution, lowest priority); groundspeed has no course with it
         return [Measurement(t, Kind.HEADING, (wrap_2pi(msg.heading * DEG),), src)]
 
+    def _PARAM_VALUE(self, msg, t, src):
+        pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+        pid = pid.rstrip("\x00")
+        if pid.startswith("SERVO") and pid.endswith("_FUNCTION") and pid[5:-9].isdigit():
+            self.servo_functions[int(pid[5:-9])] = int(round(msg.param_value))
+        return []
+
     def _SERVO_OUTPUT_RAW(self, msg, t, src):
         sm = self.cfg.servo
         out = []
+        skid = self.skid_channels()
+        if skid is not None:
+            # differential thrust: two reversible shaft orders, port (0) and stbd (1)
+            if self.cfg.use_servo_rpm:
+                for idx, ch in enumerate(skid):
+                    pwm = getattr(msg, f"servo{ch}_raw", 0)
+                    if pwm:
+                        out.append(Measurement(t, Kind.SHAFT_RPM, (sm.rpm(pwm, reverse=True),), src, idx))
+            return out
         if self.cfg.use_servo_rudder:
             pwm = getattr(msg, f"servo{sm.steering_channel}_raw", 0)
             if pwm:
@@ -181,4 +244,4 @@ class MavlinkDecoder:
                 for i, idx in enumerate(self.cfg.esc_shaft_index) if i < 4]
 
 
-__all__ = ["MavlinkConfig", "MavlinkDecoder", "ServoMap"]
+__all__ = ["MavlinkConfig", "MavlinkDecoder", "ServoMap", "SERVO_FUNCTION_PARAMS"]

@@ -1,0 +1,146 @@
+"""Settings for any vessel: scale-free defaults, Doppler-log detection, servo maps for rudder
+and skid-steer boats, the vessel identity of the model file (docs/design.md sec. 3b)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from companion.app.config import Config, ShipConfig, vessel_identity
+from companion.core.mav import make_mav, mavlink
+from companion.core.measurements import Kind
+from companion.core.scale import ShipScale
+from companion.core.units import DEG
+from companion.engine.pipeline import Pipeline
+from companion.filter.current import CurrentConfig
+from companion.filter.observer import ObserverConfig
+from companion.filter.prefilter import PreFilterConfig
+from companion.inputs.mavlink import MavlinkConfig, MavlinkDecoder, ServoMap
+from sim_bridge.io.nmea_out import NmeaRenderer
+from sim_bridge.io.sensors import SensorSuite
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.sim.simulator import SimConfig, Simulator
+
+
+def test_containership_keeps_its_tuned_figures_and_froude_scaling_is_exact():
+    pf = PreFilterConfig().resolved(ShipScale())
+    assert pf.heading_jerk_psd == pytest.approx((0.02 * DEG) ** 2, rel=1e-12)
+    assert pf.position_acc_psd == pytest.approx(0.02, rel=1e-12)
+    assert pf.rate_valid_std_radps == pytest.approx(0.5 * DEG, rel=1e-12)
+    assert pf.cog_min_speed_mps == pytest.approx(0.2, rel=1e-12)
+    ob = ObserverConfig().resolved(ShipScale())
+    assert ob.q_sway_model_mps_per_sqrt_s == pytest.approx(0.015) and ob.sway_decay_tc_s == pytest.approx(30.0)
+    cu = CurrentConfig().resolved(ShipScale())
+    assert cu.gate_timeout_s == pytest.approx(120.0) and cu.max_turn_rate_degps == pytest.approx(0.1)
+    # Froude scale 1:50: lengths x s, times and speeds x sqrt(s); every derived figure follows
+    s = 1.0 / 50.0
+    big, small = ShipScale(175.0, 7.0), ShipScale(175.0 * s, 7.0 * math.sqrt(s))
+    a, b = PreFilterConfig().resolved(big), PreFilterConfig().resolved(small)
+    assert b.heading_jerk_psd == pytest.approx(a.heading_jerk_psd / s ** 2.5)      # rad^2/s^5
+    assert b.position_acc_psd == pytest.approx(a.position_acc_psd * s / s ** 1.5)  # (m/s^2)^2 s
+    assert b.rate_valid_std_radps == pytest.approx(a.rate_valid_std_radps / math.sqrt(s))
+    assert b.cog_min_speed_mps == pytest.approx(a.cog_min_speed_mps * math.sqrt(s))
+    c2 = CurrentConfig().resolved(small)
+    assert c2.lowpass_tau_s == pytest.approx(20.0 * math.sqrt(s))
+    # sensor properties stay absolute
+    assert b.heading_std_rad == a.heading_std_rad and b.position_std_m == a.position_std_m
+    assert b.stale_s == a.stale_s
+    # a figure set by the user wins over the rule
+    assert PreFilterConfig(heading_jerk_psd=1.0).resolved(small).heading_jerk_psd == 1.0
+
+
+def _nmea_states(with_vbw_until_s: float, t_end_s: float = 120.0):
+    """The containership's NMEA sensors; the Doppler log (VBW) stops at ``with_vbw_until_s``."""
+    sim = Simulator(SimConfig(step_s=0.1), get_scenario("zigzag10"))
+    suite, ren = SensorSuite(), NmeaRenderer()
+    lines = []
+    for tr in sim.run(t_end_s):
+        for r in suite.sample(tr):
+            for line in ren.render(r, 1.7e9 + r.t_s):
+                if line[3:6] == "VBW" and r.t_s >= with_vbw_until_s:
+                    continue
+                lines.append((r.t_s, line))
+    return lines
+
+
+def test_sway_from_the_doppler_log_while_seen_then_from_the_observer():
+    pipe = Pipeline(Config())
+    assert ShipConfig().doppler_log is None  # detected, not assumed
+    said, sources = [], []
+    for t, line in _nmea_states(with_vbw_until_s=60.0):
+        for e in pipe.feed_nmea(line, t):
+            if e.kind == "status" and "sway" in e.payload[0]:
+                said.append((e.t_s, e.payload[0]))
+            if e.kind == "state":
+                sources.append((e.t_s, pipe.sway_source, pipe.current.estimate.mode))
+    assert [text for _, text in said] == ["PRED: sway from the Doppler log",
+                                          "PRED: no transverse log, sway from the observer"]
+    # the log's staleness (3.5 s) after it stops, the observer takes over
+    assert 60.0 < said[1][0] < 60.0 + 3.5 + 0.5
+    assert all(src == "log" and mode == "doppler" for t, src, mode in sources if 5.0 < t < 60.0)
+    assert all(src == "observer" and mode == "observer" for t, src, mode in sources if t > 65.0)
+    assert pipe.status()["sway"] == "observer"
+    # doppler_log = false: the log's transverse speed is never used
+    pipe2 = Pipeline(dataclasses.replace(Config(), ship=ShipConfig(doppler_log=False)))
+    for t, line in _nmea_states(with_vbw_until_s=1e9, t_end_s=30.0):
+        pipe2.feed_nmea(line, t)
+    assert pipe2.sway_source == "observer" and pipe2.current.estimate.mode == "observer"
+
+
+def _servo_msg(mav, pwm1, pwm3):
+    pw = [0] * 16
+    pw[0], pw[2] = pwm1, pwm3
+    return mav.servo_output_raw_encode(0, 0, *pw)
+
+
+def _param(mav, name, value):
+    return mav.param_value_encode(name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32, 20, 0)
+
+
+def _decode(dec, msg):
+    m = make_mav(1, 1)
+    return dec.decode(mavlink.MAVLink(None).decode(bytearray(msg.pack(m))), 1.0)
+
+
+def test_servo_map_rudder_and_skid_steering():
+    mav = make_mav(1, 1)
+    dec = MavlinkDecoder()
+    assert dec.steering_mode == "rudder"
+    out = _decode(dec, _servo_msg(mav, 2000, 1750))
+    assert [(m.kind, m.index) for m in out] == [(Kind.RUDDER, 0), (Kind.SHAFT_RPM, 0)]
+    assert out[0].value == pytest.approx(20.0 * DEG) and out[1].value == pytest.approx(80.0)
+    # the autopilot says SERVO1 = ThrottleLeft (73), SERVO3 = ThrottleRight (74): skid steer
+    for name, v in (("SERVO1_FUNCTION", 73), ("SERVO3_FUNCTION", 74), ("SERVO2_FUNCTION", 0)):
+        _decode(dec, _param(mav, name, v))
+    assert dec.steering_mode == "skid"
+    out = _decode(dec, _servo_msg(mav, 1750, 1250))   # port ahead, stbd astern: turning to stbd
+    assert [(m.kind, m.index) for m in out] == [(Kind.SHAFT_RPM, 0), (Kind.SHAFT_RPM, 1)]
+    assert [m.value for m in out] == pytest.approx([80.0, -80.0])
+    # configured, no parameters needed; other channels
+    dec2 = MavlinkDecoder(MavlinkConfig(servo=ServoMap(steering="skid", left_channel=2, right_channel=4)))
+    pw = [0] * 16
+    pw[1], pw[3] = 1000, 2000
+    out = _decode(dec2, mav.servo_output_raw_encode(0, 0, *pw))
+    assert [m.value for m in out] == pytest.approx([-160.0, 160.0])
+    # "rudder" ignores the parameters
+    dec3 = MavlinkDecoder(MavlinkConfig(servo=ServoMap(steering="rudder")))
+    for name, v in (("SERVO1_FUNCTION", 73), ("SERVO3_FUNCTION", 74)):
+        _decode(dec3, _param(mav, name, v))
+    assert dec3.steering_mode == "rudder"
+    with pytest.raises(ValueError):
+        ServoMap(steering="tank")
+
+
+def test_vessel_identity_tells_vessels_apart():
+    base = Config()
+    ident = vessel_identity(base)
+    assert ident.startswith("containership-") and ident == vessel_identity(Config())
+    boat = dataclasses.replace(base, ship=ShipConfig(name="containership", length_m=2.0, u0_mps=1.5))
+    assert vessel_identity(boat) != ident                     # same name, another hull
+    assert vessel_identity(base, 1) != vessel_identity(base, 2) and "sys1" in vessel_identity(base, 1)
+    skid = dataclasses.replace(base, mavlink_in=MavlinkConfig(servo=ServoMap(steering="skid")))
+    assert vessel_identity(skid) != ident
+    odd = dataclasses.replace(base, ship=ShipConfig(name="../my boat"))
+    assert "/" not in vessel_identity(odd) and " " not in vessel_identity(odd)
