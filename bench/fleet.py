@@ -64,7 +64,8 @@ SUITES = {"full": (), "no_roll": ("roll",), "no_doppler": ("doppler",), "no_rpm"
           "rudder_order": ("rudder",)}
 
 
-def suite_config(spec, suite: str, seed: int = 0, noise: bool = True) -> SensorConfig | None:
+def suite_config(spec, suite: str, seed: int = 0, noise: bool = True,
+                 froude_sensors: bool = False) -> SensorConfig | None:
     """The ship's default instruments less the suite's; None when the suite does not apply
     (it would equal another, or the ship lacks what it changes)."""
     base = SensorConfig.for_ship(spec, seed=seed, noise=noise)
@@ -72,7 +73,8 @@ def suite_config(spec, suite: str, seed: int = 0, noise: bool = True) -> SensorC
     fitted = {"roll": "roll", "doppler": "log", "rpm": "rpm", "rudder": "rudder"}
     if any(fitted[o] not in base.specs for o in omit):
         return None
-    return base.without(*omit) if omit else base
+    cfg = base.without(*omit) if omit else base
+    return cfg.froude_scaled(spec.scale) if froude_sensors and spec.scale != 1.0 else cfg
 
 
 def companion_config(spec, sensors: SensorConfig) -> Config:
@@ -92,14 +94,15 @@ def _interp_point(path, t_off: float):
 
 
 def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
-            duration_units: float = DURATION_UNITS, noise: bool = True) -> dict:
+            duration_units: float = DURATION_UNITS, noise: bool = True,
+            froude_sensors: bool = False) -> dict:
     """One bench row (see the module docstring); returns per-instant records and counts.
     ``manoeuvre`` may be any built-in scenario name (sim_bridge.sim.manoeuvres)."""
     ship, scale = SHIPS[ship_key]
     sim = Simulator(SimConfig(ship=ship, scale=scale, seed=seed), None)
     spec = sim.ship
     T = spec.time_s
-    sensors = suite_config(spec, suite, seed, noise)
+    sensors = suite_config(spec, suite, seed, noise, froude_sensors)
     if sensors is None:
         return {"ship": ship_key, "manoeuvre": manoeuvre, "suite": suite, "skipped": True}
     sim = Simulator(SimConfig(ship=ship, scale=scale, seed=seed),
@@ -176,8 +179,8 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
                     rec[kind] = errs
                 recs.append(rec)
     return {"ship": ship_key, "manoeuvre": manoeuvre, "suite": suite, "skipped": False,
-            "L": spec.length_m, "T": T, "n_units": duration_units, "recs": recs, "missed_forks": bad, "model_failed": model_fail,
-            "died": died, "max_roll_true": max_roll_true,
+            "L": spec.length_m, "T": T, "n_units": duration_units, "recs": recs, "missed_forks": bad,
+            "model_failed": model_fail, "died": died, "max_roll_true": max_roll_true,
             "max_roll_pub": max_roll_pub, "model_status": getattr(pipe.model, "status", "none"),
             "wall_s": time.perf_counter() - t_wall, "predictions": pipe.n_predictions}
 
@@ -240,7 +243,7 @@ def format_nondim(rows) -> str:
 def _job(args):
     logging.disable(logging.WARNING)   # the companion's rate-limited input warnings: not bench output
     try:
-        return run_row(*args)
+        return run_row(*args[:3], froude_sensors=args[3])
     except Exception as e:  # noqa: BLE001 - a row that dies is reported, the bench goes on
         return {"ship": args[0], "manoeuvre": args[1], "suite": args[2], "skipped": False, "error": repr(e)}
 
@@ -251,8 +254,11 @@ def main(argv=None) -> int:
     ap.add_argument("--manoeuvres", nargs="*", default=list(MANOEUVRES), choices=list(MANOEUVRES))
     ap.add_argument("--suites", nargs="*", default=list(SUITES), choices=list(SUITES))
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--froude-sensors", action="store_true",
+                    help="scaled ships get Froude-scaled instruments (default: the same absolute sensor "
+                         "noise and rates as full scale)")
     a = ap.parse_args(argv)
-    jobs = [(s, m, u) for s in a.ships for m in a.manoeuvres for u in a.suites]
+    jobs = [(s, m, u, a.froude_sensors) for s in a.ships for m in a.manoeuvres for u in a.suites]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as ex:
         rows = list(ex.map(_job, jobs))
@@ -262,7 +268,8 @@ def main(argv=None) -> int:
     print(format_nondim(rows))
     for r in errors:
         print(f"ERROR {r['ship']} {r['manoeuvre']} {r['suite']}: {r['error']}")
-    print(f"{len(jobs)} rows, wall {time.perf_counter() - t0:.0f} s")
+    print(f"{len(jobs)} rows, wall {time.perf_counter() - t0:.0f} s; sensors of scaled ships: "
+          + ("Froude-scaled" if a.froude_sensors else "full-scale absolute figures"))
     return 1 if errors else 0
 
 

@@ -113,6 +113,21 @@ class SensorConfig:
             drop.update(OMITTABLE[n])
         return replace(self, specs={k: v for k, v in self.specs.items() if k not in drop})
 
+    def froude_scaled(self, s: float) -> SensorConfig:
+        """The same instruments as a Froude model at length ratio ``s`` would need for the
+        same nondimensional quality: rates / sqrt(s); position noise x s; speed noise and
+        steps x sqrt(s); rate-of-turn and shaft-speed noise and steps / sqrt(s); angles
+        unchanged. (NMEA field formats still limit the resolution: SOG 0.01 kn, lat/lon
+        1e-5 minute.)"""
+        q = math.sqrt(s)
+        scale = {"rot": 1.0 / q, "rpm": 1.0 / q, "gps": s, "log": q, "current": q}
+        specs = {}
+        for name, sp in self.specs.items():
+            f = scale.get(name, 1.0)
+            specs[name] = replace(sp, rate_hz=sp.rate_hz / q, noise_std=sp.noise_std * f,
+                                  quantum=sp.quantum * f)
+        return replace(self, specs=specs)
+
     def with_spec(self, name: str, **changes) -> SensorConfig:
         if name not in self.specs:
             raise ValueError(f"sensor {name!r} is not fitted in this suite (left out, or the ship has none)")

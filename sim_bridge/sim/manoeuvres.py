@@ -282,7 +282,8 @@ _BUILTINS: dict[str, tuple[Callable[[float], object], float, str]] = {
                                   12.0 * T), 30.0,
                    "10/10 zig-zag; shaft to 0.6 n0 at 12 L/U0 (zig-zag restarts there)"),
     "random_helm": (lambda T: random_helm(T), 30.0, "seeded random rudder orders held 1-4 L/U0"),
-    "thesis": (lambda T: thesis_excitation(), THESIS_DURATION_S / 25.0, "thesis-style excitation (fig. 5.14/5.22)"),
+    "thesis": (lambda T: thesis_excitation(), THESIS_DURATION_S / 25.0,
+               "thesis-style excitation (fig. 5.14/5.22), containership seconds"),
     "straight": (lambda T: Schedule([(0.0, 0.0, None)], name="straight"), 24.0, "straight, rudder 0"),
 }
 CONTAINERSHIP_TIME_S = 25.0   # 175 m / 7 m/s
