@@ -10,8 +10,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from e2e_util import child_env, need
 from companion.app.config import Config, vessel_identity
+from e2e_util import child_env, need
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -97,7 +97,7 @@ class Config:
     predict: PredictConfig = field(default_factory=PredictConfig)
 
 
-def vessel_identity(cfg: "Config", sysid: int | None = None) -> str:
+def vessel_identity(cfg: Config, sysid: int | None = None) -> str:
     """What a learned model belongs to, for its default file name: the ship's name, the
     MAVLink system id when known (``links.sysid`` / ``mavlink_in.vehicle_sysid``) and a hash
     of the settings that define the model's inputs and units ([ship], the servo map, the

@@ -85,7 +85,7 @@ class CurrentConfig:
     max_age_s: float | None = None       # estimate invalid when no update for this long; containership 600
     use_roll: bool = True             # rotate with roll as well as heading
 
-    def resolved(self, scale: ShipScale | None = None) -> "CurrentConfig":
+    def resolved(self, scale: ShipScale | None = None) -> CurrentConfig:
         """A copy with every unset figure derived from ``scale`` (L, U0)."""
         return resolve_scaled(self, SCALED, scale)
 

@@ -36,7 +36,6 @@ from companion.core.scale import ScaledTable, ShipScale, resolve_scaled
 from companion.core.state import ShipState
 from companion.filter.current import CurrentEstimate
 
-
 # Ship-motion figures in the ship's units (docs/design.md sec. 3b), the containership's tuned
 # values (T = L/U0 = 25 s, U0 = 7 m/s) made nondimensional: name -> (value, speed power, time
 # power) for ShipScale.to_si. A random walk of q m/s/sqrt(s) is q^2 (m/s)^2/s: U0 / sqrt(T).
@@ -68,7 +67,7 @@ class ObserverConfig:
     valid_std_mps: float | None = None   # current std (per axis) below which it is valid; containership 0.05
     use_roll: bool = True
 
-    def resolved(self, scale: ShipScale | None = None) -> "ObserverConfig":
+    def resolved(self, scale: ShipScale | None = None) -> ObserverConfig:
         """A copy with every unset figure derived from ``scale`` (L, U0)."""
         return resolve_scaled(self, SCALED, scale)
 

@@ -124,7 +124,7 @@ class PreFilterConfig:
     max_speed_mps: float = 40.0
     health: HealthConfig | None = None
 
-    def resolved(self, scale: ShipScale | None = None) -> "PreFilterConfig":
+    def resolved(self, scale: ShipScale | None = None) -> PreFilterConfig:
         """A copy with every unset ship-motion figure derived from ``scale`` (L, U0)."""
         return resolve_scaled(self, SCALED, scale)
 
@@ -603,7 +603,8 @@ class PreFilter:
             sog = math.hypot(vn, ve)
             f["sog_mps"] = sog
             f["cog_rad"] = wrap_2pi(math.atan2(ve, vn))
-            if g - p.t_vel <= st["sog_cog"] or (g - p.t_pos <= st["position"] and p.kf.P[1, 1] < c.vel_valid_std_mps ** 2):
+            pos_fresh = g - p.t_pos <= st["position"] and p.kf.P[1, 1] < c.vel_valid_std_mps ** 2
+            if g - p.t_vel <= st["sog_cog"] or pos_fresh:
                 valid.update(("vn_mps", "ve_mps", "sog_mps"))
                 if sog > c.cog_min_speed_mps:  # course is noise at rest
                     valid.add("cog_rad")
