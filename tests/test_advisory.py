@@ -18,8 +18,10 @@ from companion.predict.predictor import Predictor, current_from
 
 class _Turn:
     h_s, usable, name = 0.2, True, "model"
+    prime_I = needs_thrust = False
+    bias_roll_rad = float("nan")
 
-    def lateral_step(self, v, p, r, phi, d, U, first):
+    def lateral_step(self, v, p, r, phi, d, U, first, U1=None):
         return v, p * 0.99 - 1e-4, r
 
     def surge_step(self, u, v, r, dsq, nn, first):

@@ -15,7 +15,8 @@ from scipy.linalg import expm
 
 from companion.core.state import ShipState
 from companion.formats.truth import to_ship_state
-from companion.ident.identify import IdentConfig, Identifier, prime_scale
+from companion.ident.identify import IdentConfig, Identifier
+from companion.ident.linear import prime_scale
 from sim_bridge.sim.manoeuvres import thesis_excitation
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
@@ -224,7 +225,7 @@ def test_default_model_on_the_linear_ship():
     find the true linear dynamics, and its terms must contribute little over the data."""
     ident, _, errs = run(linear_states(), IdentConfig(), EIG_TRUE)
     m = ident.snapshot()
-    from companion.ident.identify import LATERAL_TERMS
+    from companion.ident.terms import LATERAL_TERMS
     lin = non = 0.0
     for s in linear_states()[1500::25]:
         U = math.hypot(s.u_mps, s.v_mps)
@@ -252,7 +253,7 @@ def test_eigen_logarithm_equals_scipy_logm():
     """Eq. 4.10 through eig(F) (companion.ident.identify.continuous_from_discrete) against scipy's
     logm of the augmented [[F G E], [0 1 0], [0 0 1]]: the true linear ship discretised, the
     identified model, and a defective F (falls back to logm)."""
-    from companion.ident.identify import continuous_from_discrete
+    from companion.ident.linear import continuous_from_discrete
     tau = 0.2 * U0 / L
     M = np.zeros((6, 6))
     M[:4, :4] = A_TRUE * (L / U0)          # prime time: d/dt' = (L/U) d/dt
@@ -263,7 +264,7 @@ def test_eigen_logarithm_equals_scipy_logm():
     m = Identifier(IdentConfig(**THESIS))
     for s in linear_states()[:1500]:
         m.update(s)
-    from companion.ident.identify import augmented_F
+    from companion.ident.linear import augmented_F
     A_p, B_p, e0_p, *_ = m._lateral_params()
     F = augmented_F(A_p, m.outputs, m.states, tau, "trapezoid")
     cases.append((F, np.r_[tau * B_p, 0.0], np.r_[tau * e0_p, 0.0]))
@@ -284,7 +285,7 @@ def _euler_prime_data(noise_r=0.0, seed=0, n=6000):
     """States of a known prime-I delta-form model x' += tau (A' x' + B' d + e0' + N' t(x'))
     (the identifier's own model structure, mean rudder over the step) at U = 7 m/s, under
     random rudder steps; measurement noise on r (rad/s) optional."""
-    from companion.ident.identify import LATERAL_TERMS
+    from companion.ident.terms import LATERAL_TERMS
     rng = np.random.default_rng(seed)
     S = prime_scale(("v", "p", "r", "phi"), U0, L)
     Ap = (L / U0) * (A_TRUE * (1 / S)[None, :]) * S[:, None]

@@ -89,7 +89,7 @@ def _steady_turn(m, delta_rad, U):
     """The model's steady turn (prime-I rates = 0, p' = 0) at rudder delta and speed U."""
     from scipy.optimize import fsolve
 
-    from companion.ident.identify import LATERAL_TERMS
+    from companion.ident.terms import LATERAL_TERMS
 
     k = (m.u0_mps / U) ** 2
 

@@ -116,8 +116,11 @@ class _ConstRates:
     h_s = 0.2
     usable = True
     name = "const"
+    prime_I = False
+    needs_thrust = False
+    bias_roll_rad = math.nan
 
-    def lateral_step(self, v, p, r, phi, d, U, first):
+    def lateral_step(self, v, p, r, phi, d, U, first, U1=None):
         return v, p, r
 
     def surge_step(self, u, v, r, dsq, nn, first):
@@ -158,7 +161,7 @@ def test_first_step_flag_and_bias_kept():
     calls = []
 
     class M(_ConstRates):
-        def lateral_step(self, v, p, r, phi, d, U, first):
+        def lateral_step(self, v, p, r, phi, d, U, first, U1=None):
             calls.append(first)
             return v, p, r + 1e-4  # a yaw bias term kept over the horizon
 
@@ -234,30 +237,6 @@ def test_jsonl_roundtrip_and_deterministic(tmp_path):
     for k in ("t", "lat", "lon", "heading_deg", "model", "valid", "path", "max_roll_port_deg",
               "max_roll_stbd_deg", "current_set_deg", "current_drift_kn"):
         assert k in keys
-
-
-def test_fast_path_equals_identified_model_step():
-    """The scalar fast path must reproduce companion.ident.identify's own later steps exactly."""
-    from companion.formats.truth import to_ship_state
-    from companion.ident.identify import IdentConfig, Identifier
-    from companion.predict.predictor import _fast_lateral
-    from sim_bridge.sim.manoeuvres import get_scenario
-    from sim_bridge.sim.simulator import SimConfig, Simulator
-
-    sim = Simulator(SimConfig(rudder_limit_deg=20), get_scenario("zigzag10"))
-    ident = Identifier(IdentConfig())
-    for k in range(600):
-        tr = sim.step()
-        if k % 2 == 0:
-            ident.update(to_ship_state(tr))
-    m = ident.snapshot()
-    fast = _fast_lateral(m)
-    assert fast is not None
-    for args in [(-0.3, 0.001, 0.005, -0.02, 0.1, 6.8), (0.5, -0.002, -0.004, 0.03, -0.2, 5.9)]:
-        a = m.lateral_step(*args, False)
-        b = fast(*args, False)
-        assert a == pytest.approx(b, rel=1e-9, abs=1e-12)
-    assert fast(*args, True) == m.lateral_step(*args, True)
 
 
 def _prime_model(surge_e0=0.0, bias_roll=math.nan):

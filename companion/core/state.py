@@ -57,19 +57,26 @@ class ShipState:
 
 
 class PredictionModel(Protocol):
-    """A discrete ship model the predictor can integrate (docs/design.md sec. 4 and 7).
+    """A discrete ship model the predictor integrates (docs/design.md sec. 4 and 7): what
+    companion.predict.predictor and the current observer use, nothing more.
 
-    Implemented by the identifier's snapshot (companion.ident.identify) and, in tests, by the
-    true linear containership. Steps are of the model's own ``h_s``.
+    Implemented by the identifier's snapshot (companion.ident.model.IdentifiedModel), its
+    parameter ensembles (``EnsembleModel``: the same steps on arrays), and in tests by the true
+    linear containership. Steps are of the model's own ``h_s``.
     """
 
+    name: str               # published as Prediction.model
     h_s: float
-    usable: bool
+    usable: bool            # the predictor falls back to its baseline while False
+    prime_I: bool           # lateral_step uses U1_mps (prime-I state converted at the new speed)
+    needs_thrust: bool      # surge_step needs n|n|; without it the predictor holds the surge
+    bias_roll_rad: float    # identified roll-sensor bias (nan: none), removed from published roll
 
     def lateral_step(self, v: float, p: float, r: float, phi: float, delta_R_rad: float,
-                     U_mps: float, first: bool) -> tuple[float, float, float]:
+                     U_mps: float, first: bool, U1_mps: float | None = None) -> tuple[float, float, float]:
         """[v p r][k+1] from [v p r phi][k] and delta_R[k] (eq. 4.15-4.19): ``first`` adds the
-        ELS noise terms (filtering the initial state), later steps keep only the bias terms."""
+        ELS noise terms (filtering the initial state), later steps keep only the bias terms;
+        ``U1_mps`` is the speed at k+1 if known."""
         ...
 
     def surge_step(self, u: float, v: float, r: float, delta_sq_rad2: float,

@@ -54,9 +54,13 @@ class Pipeline:
         self.nmea = NmeaParser(cfg.nmea_in)
         self.mavlink = MavlinkDecoder(cfg.mavlink_in)
         self.prefilter = PreFilter(cfg.prefilter, scale)
-        self.ident = (Identifier.from_dict(ident_state, ident_cfg) if ident_state
-                      else Identifier(ident_cfg))
-        self.warm_started = bool(ident_state)
+        self.ident = (Identifier.from_dict(ident_state, ident_cfg, vessel=ship.name) if ident_state
+                      else Identifier(ident_cfg, vessel=ship.name))
+        refused = self.ident.warm_start.startswith("refused")
+        self.warm_started = bool(ident_state) and not refused
+        # told with the first state (a model file for another ship or structure is not used)
+        self._notes: list[tuple[str, bool]] = [(f"MODEL: warm start {self.ident.warm_start}", True)] \
+            if refused else []
         # Sway through the water: from a transverse water-speed log (VBW) while one is valid,
         # else from the observer (thesis ch. VI), detected per state; doppler_log = false
         # ignores a log's transverse speed altogether.
@@ -144,6 +148,8 @@ class Pipeline:
     def process_state(self, s: ShipState) -> list[Event]:
         """One estimator-grid state through identification, current and prediction."""
         ev = [Event("state", s.t_s, s)]
+        while self._notes:
+            ev.append(Event("status", s.t_s, self._notes.pop(0)))
         self.n_states += 1
         self.last_state = s
         if not self.use_log_sway and "v_mps" in s.valid:

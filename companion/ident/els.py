@@ -98,6 +98,7 @@ class MisoEstimator:
         self.cond = 1.0
         self.status = "init"
         self.last_error = 0.0                   # prior (one-step prediction) error
+        self.resid_var = 0.0                    # EW mean of squared prior errors
 
     # -- helpers ---------------------------------------------------------------------------
     @property
@@ -134,6 +135,8 @@ class MisoEstimator:
             self._diverged("non-finite or negative phi'P phi")
             return math.nan
         self.last_error = e
+        # residual variance over the forgetting memory (scales P to a parameter covariance)
+        self.resid_var += (1.0 - cfg.lam) * (e * e - self.resid_var) if self.n_updates else e * e - self.resid_var
         if cfg.conditional and r <= cfg.threshold:
             # No excitation: keep theta and P (eq. 5.1); the residual is the prior error.
             self.n_skipped += 1
@@ -222,7 +225,8 @@ class MisoEstimator:
     # -- persistence -----------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {"n_base": self.n_base, "cfg": asdict(self.cfg), "theta": self.theta.tolist(),
-                "P": self.P.tolist(), "eps": self.eps.tolist(), "n_updates": self.n_updates}
+                "P": self.P.tolist(), "eps": self.eps.tolist(), "n_updates": self.n_updates,
+                "resid_var": self.resid_var}
 
     @classmethod
     def from_dict(cls, d: dict, cfg: ElsConfig | None = None) -> MisoEstimator:
@@ -239,6 +243,8 @@ class MisoEstimator:
             if eps.shape == est.eps.shape and np.isfinite(eps).all():
                 est.eps[:] = eps
             est.n_updates = int(d.get("n_updates", 0))
+            rv = float(d.get("resid_var", 0.0))
+            est.resid_var = rv if math.isfinite(rv) and rv >= 0 else 0.0
             est.check()
             est._good_theta[:] = est.theta
             est.status = "warm start"

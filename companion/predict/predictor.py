@@ -33,8 +33,9 @@ Baselines, selectable and used as the fall-back while the model is not usable (d
 ``ctrv`` (constant turn rate and speed: the ground velocity vector rotating at the present yaw
 rate, today's ECDIS curved predictor). Both are closed form.
 
-The inner loop is scalar float math (no numpy) so a 120 s prediction at h = 0.2 s takes about a
-millisecond plus the model's own step cost (bench/bench_predict.py).
+The inner loop is scalar float math (no numpy); the identified model's step is the one
+definition of companion.ident.model, bound to float coefficients, so a 120 s prediction at
+h = 0.2 s takes about 2 ms (bench/bench_predict.py).
 """
 
 from __future__ import annotations
@@ -152,7 +153,7 @@ class Predictor:
         kind = predictor or self.cfg.predictor
         if kind not in PREDICTORS:
             raise ValueError(f"unknown predictor {kind!r}")
-        usable = model is not None and bool(getattr(model, "usable", False))
+        usable = model is not None and bool(model.usable)
         if kind == "model" and not usable:
             kind = self.cfg.fallback
         if kind == "model":
@@ -282,22 +283,19 @@ class Predictor:
         N = E = 0.0
         phi_min = phi_max = phi
         pts = [(0.0, 0.0, 0.0, psi, phi)]
-        lateral = _fast_lateral(model) or model.lateral_step
+        lateral = model.lateral_step
         # prime-I models: convert the new prime state back at the new speed (see PredictConfig)
-        prime = c.prime_speed_update and bool(getattr(model, "prime_I", False))
+        prime = c.prime_speed_update and model.prime_I
         noise = c.first_step_noise
         surge = model.surge_step
-        if not state.ok("n_abs_n_rpm2") and getattr(model, "surge_kind", "") == "nonlinear":
+        if not state.ok("n_abs_n_rpm2") and model.needs_thrust:
             surge = _hold_surge   # eq. 2.6 without the thrust input would stop the ship
         sqrt, cos, sin = math.sqrt, math.cos, math.sin
         for k in range(n_steps):
             first = noise and k == 0
             U = sqrt(u * u + v * v)
             u1 = surge(u, v, r, dsq, nabs, first)
-            if prime:
-                v1, p1, r1 = lateral(v, p, r, phi, delta, U, first, sqrt(u1 * u1 + v * v))
-            else:
-                v1, p1, r1 = lateral(v, p, r, phi, delta, U, first)
+            v1, p1, r1 = lateral(v, p, r, phi, delta, U, first, sqrt(u1 * u1 + v * v) if prime else None)
             phi1 = phi + 0.5 * h * (p + p1)
             cphi1 = cos(phi1) if rk else 1.0
             rdot1 = r1 * cphi1
@@ -326,11 +324,11 @@ class Predictor:
                 nabs = nabs_per * n_cur * abs(n_cur)
             if (k + 1) % every == 0 or k + 1 == n_steps:
                 pts.append(((k + 1) * h, N, E, psi, phi))
-        name = str(getattr(model, "name", "model"))
+        name = model.name
         # The model runs in the sensors' frame (its bias terms absorb a roll-sensor offset);
         # publish the true roll: measured minus the identified roll bias (sec. V.E.2).
-        pb = getattr(model, "bias_roll_rad", 0.0) if c.correct_roll_bias else 0.0
-        if isinstance(pb, float) and math.isfinite(pb) and pb != 0.0:
+        pb = model.bias_roll_rad if c.correct_roll_bias else 0.0
+        if math.isfinite(pb) and pb != 0.0:
             pts = [(t, n, e, ps, ph - pb) for (t, n, e, ps, ph) in pts]
             phi_min -= pb
             phi_max -= pb
@@ -339,63 +337,6 @@ class Predictor:
 
 def _hold_surge(u, v, r, dsq, nn, first):
     return u
-
-
-def _fast_lateral(model):
-    """Scalar-float version of a prime-I delta-form sway-roll-yaw model's later steps
-    (companion.ident.identify.IdentifiedModel: x' += tau (A' x' + B' delta + e0' + N' t(x')),
-    tau = h U / L, x' = (v/U, pL/U, rL/U, phi), t the nonlinear steering terms); its first step
-    (ELS noise terms) stays the model's own. The identifier's numpy step costs ~14 us, this
-    ~1.5 us (plus ~0.3 us per nonlinear term): the difference between ~9 ms and ~2 ms per 120 s
-    prediction. None if the model is not of that form."""
-    try:
-        if tuple(model.states) != ("v", "p", "r", "phi") or tuple(model.outputs) != ("v", "p", "r"):
-            return None
-        A = [[float(x) for x in row] for row in model.A_p]
-        B = [float(x) for x in model.B_p]
-        E = [float(x) for x in model.e0_p]
-        h, L = float(model.h_s), float(model.length_m)
-        terms = tuple(getattr(model, "terms", ()))
-        if terms:
-            from companion.ident.identify import LATERAL_TERMS
-            fns = tuple(LATERAL_TERMS[t] for t in terms)
-            Np = [[float(x) for x in row] for row in model.N_p]
-            U0sq = float(model.u0_mps) ** 2
-    except (AttributeError, TypeError, ValueError, KeyError):
-        return None
-    if len(A) != 3 or any(len(row) != 4 for row in A) or len(B) != 3 or len(E) != 3:
-        return None
-    if terms and (len(Np) != 3 or any(len(row) != len(terms) for row in Np)):
-        return None
-    own = model.lateral_step
-    (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23) = A
-    b0, b1, b2 = B
-    e0, e1, e2 = E
-    if terms:
-        cols = tuple(zip(fns, Np[0], Np[1], Np[2]))
-
-    def step(v, p, r, phi, d, U_mps, first, U1_mps=None):
-        if first:
-            return own(v, p, r, phi, d, U_mps, first, U1_mps)
-        U = U_mps if U_mps > 1e-3 else 1e-3
-        tau = h * U / L
-        x0, x1, x2 = v / U, p * L / U, r * L / U
-        q0 = a00 * x0 + a01 * x1 + a02 * x2 + a03 * phi + b0 * d + e0
-        q1 = a10 * x0 + a11 * x1 + a12 * x2 + a13 * phi + b1 * d + e1
-        q2 = a20 * x0 + a21 * x1 + a22 * x2 + a23 * phi + b2 * d + e2
-        if terms:
-            kk = U0sq / (U * U)
-            for f, n0, n1, n2 in cols:
-                t = f(x0, x1, x2, phi, kk)
-                q0 += n0 * t
-                q1 += n1 * t
-                q2 += n2 * t
-        if U1_mps is not None and U1_mps > 1e-3:
-            U = U1_mps
-        k = U / L
-        return (x0 + tau * q0) * U, (x1 + tau * q1) * k, (x2 + tau * q2) * k
-
-    return step
 
 
 class DiscreteLinearModel:
@@ -411,6 +352,9 @@ class DiscreteLinearModel:
     Discretisations are cached per 1 mm/s of speed."""
 
     name = "linear"
+    prime_I = False
+    needs_thrust = False
+    bias_roll_rad = math.nan
 
     def __init__(self, A, B, h_s: float, bias=(0.0, 0.0, 0.0), U0_mps: float | None = None) -> None:
         import numpy as np
@@ -440,7 +384,7 @@ class DiscreteLinearModel:
         Md = expm(M * self.h_s)
         return ([[float(x) for x in Md[i, :4]] for i in range(3)], [float(Md[i, 4]) for i in range(3)])
 
-    def lateral_step(self, v, p, r, phi, delta_R_rad, U_mps, first):
+    def lateral_step(self, v, p, r, phi, delta_R_rad, U_mps, first, U1_mps=None):
         if self.U0_mps is None:
             F, G = self.F, self.G
         else:

@@ -1,0 +1,97 @@
+"""Regressor terms of the identified models (docs/design.md sec. 4; Pollard 2003 tables 4.3/4.4).
+
+Every function here is written in plain arithmetic so it takes Python floats (the predictor's
+inner loop, the skill check) and numpy arrays alike (an ensemble of states or parameter draws
+along a leading axis, the uncertainty corridor); inputs that are the same for every member
+(rudder, thrust) may stay scalars.
+
+Lateral terms act on the prime-I states ``(v', p', r', phi) = (v/U, pL/U, rL/U, phi)`` at
+speed U, with ``k = (U0/U)^2`` (U0 the service speed). They are the thesis' ch. VI backlog
+("nonlinear, linear-in-parameters steering terms"): cubic Abkowitz / Son-Nomoto products,
+second-order modulus terms, and ``phi_U2``, the roll restoring moment's speed dependence
+(rho g nabla GM is dimensional, so its prime-I coefficient scales as (U0/U)^2).
+
+Surge (eq. 2.6) is dimensional with internally scaled columns (each ~O(1), so P0 = 5000 I
+suits every one): ``[u, |u|u, v r, r^2, delta^2, |n|n, extra..., 1]``; ``extra`` ``vv`` is the
+hull's X_vv (missing from eq. 2.6), ``un`` = u |n| (thrust falls with the advance ratio,
+K_T = a - b J).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+# Each term as an arithmetic expression in the prime-I states v, p, r, f (= phi) and k =
+# (U0/U)^2: the model step (companion.ident.model) is generated from these texts, and
+# LATERAL_TERMS holds the same expressions as functions.
+LATERAL_TERM_EXPR = {
+    "vvv": "v * v * v",
+    "rrr": "r * r * r",
+    "vvr": "v * v * r",
+    "vrr": "v * r * r",
+    "vvphi": "v * v * f",
+    "vphiphi": "v * f * f",
+    "rrphi": "r * r * f",
+    "rphiphi": "r * f * f",
+    "|v|v": "abs(v) * v",
+    "|r|r": "abs(r) * r",
+    "|v|r": "abs(v) * r",
+    "|r|v": "abs(r) * v",
+    "|phi|phi": "abs(f) * f",
+    # roll restoring W' GM' phi with W' proportional to 1/U^2 (docs/containership.md 1.5)
+    "phi_U2": "f * (k - 1.0)",
+}
+LATERAL_TERMS = {name: eval(f"lambda v, p, r, f, k: {e}")  # noqa: S307 (constant texts above)
+                 for name, e in LATERAL_TERM_EXPR.items()}
+# the states each term is made of: a term is used only by structures that have them all
+_V, _R, _F = frozenset("v"), frozenset("r"), frozenset(("phi",))
+TERM_STATES = {"vvv": _V, "rrr": _R, "vvr": _V | _R, "vrr": _V | _R, "vvphi": _V | _F,
+               "vphiphi": _V | _F, "rrphi": _R | _F, "rphiphi": _R | _F, "|v|v": _V, "|r|r": _R,
+               "|v|r": _V | _R, "|r|v": _V | _R, "|phi|phi": _F, "phi_U2": _F}
+assert set(TERM_STATES) == set(LATERAL_TERMS)
+
+SURGE_BASE = ("f1", "f2", "f3", "f4", "g1", "g2")     # eq. 2.6; the bias column "e0" is last
+SURGE_EXTRA = ("vv", "un")
+
+
+def surge_names(extra: tuple[str, ...]) -> tuple[str, ...]:
+    """Names of the surge columns for the extra terms ``extra``."""
+    return SURGE_BASE + tuple(extra) + ("e0",)
+
+
+# The scaled surge columns as expressions in u, v, r, dsq (sum delta^2), nn (sum n|n|) and the
+# constants U0, L, n_ref; ``sgnsqrt(nn)`` is |n| signed (one shaft's equivalent; twin shafts
+# scale the coefficient only). Each is written so that ``a * <column>`` evaluates exactly as
+# the regression's column times a (the model step is generated from these texts).
+SURGE_COLUMN_EXPR = {
+    "f1": "u / U0",
+    "f2": "abs(u) * u / (U0 * U0)",
+    "f3": "v * r * L / (U0 * U0)",
+    "f4": "r * r * L * L / (U0 * U0)",
+    "g1": "dsq",
+    "g2": "nn / (n_ref * n_ref)",
+    "vv": "v * v / (U0 * U0)",
+    "un": "u * sgnsqrt(nn) / (U0 * n_ref)",
+}
+
+
+def sgnsqrt(x: float) -> float:
+    return math.copysign(math.sqrt(abs(x)), x)
+
+
+@cache
+def _columns_fn(extra: tuple[str, ...]):
+    body = ", ".join(SURGE_COLUMN_EXPR[n] for n in SURGE_BASE + extra)
+    return eval(f"lambda u, v, r, dsq, nn, U0, L, n_ref: [{body}, 1.0]",  # noqa: S307
+                {"abs": abs, "sgnsqrt": sgnsqrt})
+
+
+def surge_columns(u, v, r, dsq, nn, U0: float, L: float, n_ref: float,
+                  extra: tuple[str, ...] = ()) -> list:
+    """The scaled eq. 2.6 regressor ``[u, |u|u, v r, r^2, delta^2, |n|n, extra..., 1]``."""
+    return _columns_fn(tuple(extra))(u, v, r, dsq, nn, U0, L, n_ref)
+
+
+# per unit of the scaled extra column, the dimensional regressor's scale (discrete_params)
+SURGE_EXTRA_SCALE = {"vv": lambda U0, nr: 1.0 / U0 ** 2, "un": lambda U0, nr: 1.0 / (U0 * nr)}
