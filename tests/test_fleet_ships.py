@@ -193,3 +193,20 @@ def test_sitl_json_skid_steer_and_servo_map():
     assert core.steer_full_deg == 10.0
     core.handle(pkt.pack(18458, 50, 1, 2000, 1500, 1700, *[1500] * 13))
     assert core.sim.commands[0] == pytest.approx(math.radians(10.0))
+
+
+def test_rover_answers_servo_function_params():
+    """The companion asks SERVOn_FUNCTION to learn rudder vs skid steering (ArduPilot values
+    26/70 GroundSteering/Throttle, 73/74 ThrottleLeft/Right)."""
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    from sim_bridge.io.rover_mavlink import RoverConfig, RoverEmulator
+    gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    for skid, want in ((True, 73.0), (False, 26.0)):
+        rover = RoverEmulator(RoverConfig(skid_steer=skid))
+        req = M.MAVLink_param_request_read_message(1, 1, b"SERVO1_FUNCTION", -1).pack(gcs)
+        vals = gcs.parse_buffer(b"".join(rover.receive(req, 0.0))) or []
+        assert vals and vals[0].get_type() == "PARAM_VALUE"
+        assert vals[0].param_id == "SERVO1_FUNCTION" and vals[0].param_value == want
+        lst = M.MAVLink_param_request_list_message(1, 1).pack(gcs)
+        assert len(gcs.parse_buffer(b"".join(rover.receive(lst, 0.0))) or []) == 4

@@ -180,7 +180,33 @@ class RoverEmulator:
                 self._next_t[n] = t_s
         elif t == "COMMAND_LONG" and self._for_us(m.target_system, m.target_component):
             return [self._command(m, t_s)]
+        elif t == "PARAM_REQUEST_READ" and self._for_us(m.target_system, m.target_component):
+            return self._params(m.param_id, m.param_index)
+        elif t == "PARAM_REQUEST_LIST" and self._for_us(m.target_system, m.target_component):
+            return self._params(None, -1)
         return []
+
+    def servo_functions(self) -> dict[str, int]:
+        """SERVO1..4_FUNCTION as ArduPilot Rover would hold them: GroundSteering (26) /
+        Throttle (70) on 1 / 3, or ThrottleLeft (73) / ThrottleRight (74) for skid steering."""
+        a, b = (73, 74) if self.config.skid_steer else (26, 70)
+        return {"SERVO1_FUNCTION": a, "SERVO2_FUNCTION": 0, "SERVO3_FUNCTION": b, "SERVO4_FUNCTION": 0}
+
+    def _params(self, name, index: int) -> list[bytes]:
+        """PARAM_VALUE replies (only the steering-layout parameters are simulated)."""
+        table = self.servo_functions()
+        names = list(table)
+        if isinstance(name, bytes):
+            name = name.decode("ascii", "replace")
+        name = (name or "").rstrip("\x00")
+        if name:
+            pick = [name] if name in table else []
+        elif index >= 0:
+            pick = [names[index]] if index < len(names) else []
+        else:
+            pick = names
+        return [self.mav.param_value_encode(n.encode(), float(table[n]), M.MAV_PARAM_TYPE_INT8,
+                                            len(names), names.index(n)).pack(self.mav) for n in pick]
 
     def _command(self, m, t_s: float) -> bytes:
         res = M.MAV_RESULT_UNSUPPORTED
