@@ -8,7 +8,7 @@ import pynmea2
 import pytest
 
 from companion.core.geo import LocalFrame
-from companion.core.mav import make_mav
+from companion.core.mav import make_mav, mavlink
 from companion.core.state import ShipState
 from companion.formats.advisory import N_FLOATS, AdvisoryConfig, AdvisoryEncoder, f32, predpath_floats, split_f32
 from companion.formats.nmea_advisory import NmeaAdvisory
@@ -66,17 +66,25 @@ def test_float32_split_is_lossless_where_plain_float32_is_not():
     assert abs(f32(lat) - lat) > 1e-7  # plain float32 would lose ~decimetres
 
 
-def test_predpath_roundtrip_matches_prediction():
+@pytest.mark.parametrize("version", [1, 2])
+def test_predpath_roundtrip_matches_prediction(version):
+    """Layout 2 is what the encoder sends; the decoder still reads layout 1 (older companions)."""
     p = _pred()
+    p.along_hw_m = [0.1 * q[0] for q in p.path]     # a corridor growing 0.1 m/s along, 0.2 across
+    p.cross_hw_m = [0.2 * q[0] for q in p.path]
+    p.corridor_p, p.max_roll_port_iv_deg, p.max_roll_stbd_iv_deg = 0.95, (1.0, 2.5), (0.0, 0.5)
     enc = AdvisoryEncoder()
-    d = predpath_floats(p)
+    d = predpath_floats(p, version=version)
     assert len(d) == N_FLOATS == 58
-    m = _roundtrip(enc, enc.predpath(p))
+    msg = enc.predpath(p) if version == 2 else mavlink.MAVLink_debug_float_array_message(
+        1234500000, b"PREDPATH", 0, d)
+    m = _roundtrip(enc, msg)
     assert m.get_type() == "DEBUG_FLOAT_ARRAY" and m.time_usec == 1234500000
     dp = decode_predpath(m)
-    assert dp is not None and dp.version == 1 and dp.valid and dp.model == "model"
+    assert dp is not None and dp.version == version and dp.valid and dp.model == "model"
     assert abs(dp.lat_deg - p.lat) < 1e-10 and abs(dp.lon_deg - p.lon) < 1e-10
-    assert dp.step_s == pytest.approx(10.0) and len(dp.points) == 13
+    n_pts = 12 if version == 1 else 6
+    assert dp.step_s == pytest.approx(120.0 / n_pts) and len(dp.points) == n_pts + 1
     assert dp.end_heading_deg == pytest.approx(p.end_heading_deg, abs=1e-3)
     assert dp.max_roll_port_deg == pytest.approx(p.max_roll_port_deg, abs=1e-4)
     assert dp.max_roll_stbd_deg == pytest.approx(p.max_roll_stbd_deg, abs=1e-4)
@@ -85,13 +93,32 @@ def test_predpath_roundtrip_matches_prediction():
     fr = LocalFrame(p.lat, p.lon)
     by_t = {round(q[0], 6): q for q in p.path}
     for t, la, lo, hdg in dp.points:
-        q = by_t[round(t, 6)]  # track every 2 s contains every 10 s point
+        q = by_t[round(t, 6)]  # track every 2 s contains every 10 s / 20 s point
         n1, e1 = fr.to_ned(la, lo)
         n2, e2 = fr.to_ned(q[1], q[2])
         assert math.hypot(n1 - n2, e1 - e2) < 0.01
         assert abs((hdg - q[3] + 180) % 360 - 180) < 1e-3
     # the path really turns (heading 350 -> past north), so wrap handling is exercised
     assert dp.points[-1][3] < 90.0
+    if version == 1:
+        assert dp.cross_hw_m == [] and math.isnan(dp.corridor_p)
+        return
+    for (t, *_), a, c in zip(dp.points, dp.along_hw_m, dp.cross_hw_m):
+        assert a == pytest.approx(0.1 * t, abs=1e-4) and c == pytest.approx(0.2 * t, abs=1e-4)
+    assert dp.corridor_p == pytest.approx(0.95) and dp.max_roll_port_iv_deg == (1.0, 2.5)
+    assert dp.max_roll_stbd_iv_deg == (0.0, 0.5) and not dp.trial and dp.trial_id == -1
+
+
+def test_trial_answer_predpath_has_its_own_array_id_and_orders():
+    p = _pred()
+    p.trial = "stbd hard over"
+    enc = AdvisoryEncoder()
+    enc.predpath(_pred())                        # a 1 Hz prediction: array_id 0, seq goes on
+    m = _roundtrip(enc, enc.predpath(p, array_id=32768 + 7, trial_orders=(35.0, math.nan, 0.0)))
+    dp = decode_predpath(m)
+    assert dp.trial and dp.trial_id == 7 and dp.seq == 32775
+    assert dp.trial_orders[0] == 35.0 and math.isnan(dp.trial_orders[1])
+    assert _roundtrip(enc, enc.predpath(_pred())).array_id == 1    # the trial did not use a seq
 
 
 def test_decoder_flat_earth_equals_geo():

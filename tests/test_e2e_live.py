@@ -131,11 +131,15 @@ def test_live_companion_messages_arrive_at_1hz_and_decode_to_the_predictions_fil
         assert p is not None, f"PREDPATH at t={d.t_start_s:.3f} not in the predictions file"
         worst_m = max(worst_m, metres_between(d.lat_deg, d.lon_deg, p["lat"], p["lon"]))
         by_offset = {round(q[0], 3): q for q in p["path"]}
-        assert len(d.points) == 13 and d.horizon_s == p["horizon_s"]
-        for t_off, lat, lon, hdg in d.points[1:]:
+        assert d.version == 2 and len(d.points) == 7 and d.horizon_s == p["horizon_s"]
+        offsets = [round(q[0], 3) for q in p["path"]]
+        for k, (t_off, lat, lon, hdg) in enumerate(d.points[1:], start=1):
             q = by_offset[round(t_off, 3)]
             worst_m = max(worst_m, metres_between(lat, lon, q[1], q[2]))
             assert abs((hdg - q[3] + 180) % 360 - 180) < 0.01
+            if p["cross_hw_m"]:    # the corridor (layout 2) as in the file; null = unbounded
+                hw = p["cross_hw_m"][offsets.index(round(t_off, 3))]
+                assert (hw is None and not d.cross_hw_m[k] < 1e30) or abs(d.cross_hw_m[k] - hw) < 1e-2 * max(1, hw)
             n_points += 1
         assert abs(d.max_roll_port_deg - p["max_roll_port_deg"]) < 1e-3
         assert abs(d.max_roll_stbd_deg - p["max_roll_stbd_deg"]) < 1e-3

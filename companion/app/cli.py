@@ -1,4 +1,4 @@
-"""``companion`` command line: run (live), replay, demo, plot, report, config.
+"""``companion`` command line: run (live), replay, trial, demo, plot, report, config.
 
 Every user mistake ends in one line saying what is wrong and what to type instead (exit 2);
 tracebacks are for bugs only.
@@ -123,6 +123,11 @@ def cmd_run(args) -> int:
     return run_live(cfg, quiet=args.quiet, fresh=args.fresh, duration_s=args.duration)
 
 
+def cmd_trial(args) -> int:
+    from companion.app.trial_run import run_trial
+    return run_trial(_load(args), args)
+
+
 def cmd_demo(args) -> int:
     from companion.app.demo import run_demo
     return run_demo(out_dir=Path(args.out), duration_s=args.duration, speedup=args.speedup,
@@ -156,6 +161,21 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--model-file", metavar="JSON", help="start from a saved model (default: fresh)")
     _add_output_args(pp)
     pp.set_defaults(func=cmd_replay)
+
+    pt = sub.add_parser("trial", help="what if: rudder / engine orders through the identified model of a log")
+    pt.add_argument("--from-tlog", dest="logs", action="append", required=True, metavar="LOG",
+                    help="tlog or NMEA log to identify the model from (repeatable)")
+    pt.add_argument("--at", type=float, metavar="T", help="from the state T s after the log's start (default: its end)")
+    pt.add_argument("--rudder", type=float, metavar="DEG", help="rudder order, deg (+ stbd)")
+    pt.add_argument("--rpm", type=float, metavar="RPM", help="engine order, rpm")
+    pt.add_argument("--after", type=float, default=0.0, metavar="S", help="give the orders S s after T (default 0)")
+    pt.add_argument("--standard", action="store_true",
+                    help="the classic set: hard over / half to port and stbd, stop engine, midships")
+    pt.add_argument("--model-file", metavar="JSON", help="start from a saved model (default: fresh)")
+    pt.add_argument("--out", metavar="PATH.jsonl", help="write the trial paths as predictions JSON Lines")
+    pt.add_argument("--plot", metavar="PATH.png", help="draw the trial paths with their corridors")
+    pt.add_argument("--config", metavar="FILE.toml", help="configuration file (companion config --example)")
+    pt.set_defaults(func=cmd_trial)
 
     pd = sub.add_parser("demo", help="simulated containership + companion over loopback; accuracy and plots")
     pd.add_argument("--out", default="demo_out", metavar="DIR", help="output folder (default demo_out)")
@@ -196,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                         stream=sys.stderr)
     logging.getLogger("companion").setLevel(logging.DEBUG if args.verbose else logging.INFO)
     if not getattr(args, "func", None):
-        print(f"{PROG}: choose a command: run, replay, demo, plot, report or config "
+        print(f"{PROG}: choose a command: run, replay, trial, demo, plot, report or config "
               f"(see '{PROG} --help')", file=sys.stderr)
         return 2
     try:

@@ -21,6 +21,7 @@ from companion.filter.prefilter import PreFilterConfig
 from companion.ident.identify import IdentConfig
 from companion.inputs.mavlink import MavlinkConfig
 from companion.inputs.nmea import NmeaConfig
+from companion.predict.corridor import CorridorConfig
 from companion.predict.predictor import PredictConfig
 
 
@@ -95,6 +96,7 @@ class Config:
     current: CurrentConfig = field(default_factory=CurrentConfig)
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     predict: PredictConfig = field(default_factory=PredictConfig)
+    corridor: CorridorConfig = field(default_factory=CorridorConfig)
 
 
 def vessel_identity(cfg: Config, sysid: int | None = None) -> str:

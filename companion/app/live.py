@@ -34,6 +34,7 @@ from companion.engine.sinks import Sinks
 from companion.inputs.mavlink import SERVO_FUNCTION_PARAMS
 from companion.io.links import LinkUrlError
 from companion.io.recording import Recorder
+from companion.predict.trust import is_trial_request
 
 log = logging.getLogger("companion")
 
@@ -173,6 +174,10 @@ class LiveSession:
 
     # -- input -----------------------------------------------------------------------------
     def feed(self, item: Input) -> None:
+        if item.kind == "gcs":   # a ground station: only a trial request is an input
+            if not is_trial_request(item.payload):
+                return
+            item = Input(item.t_rx_s, "mavlink", 0, item.payload)
         t = quantise_time(item.t_rx_s)
         self.counts[item.kind] += 1
         if item.kind == "nmea":

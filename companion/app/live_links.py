@@ -2,9 +2,10 @@
 
 Inputs (``links.nmea``, ``links.mavlink``) each get a reader thread (companion.io.readers)
 putting onto one shared inbox the live loop sleeps on. The autopilot link also carries what
-we send; extra MAVLink outputs (``links.out``, e.g. a ground station) and NMEA outputs
-(``outputs.nmea_out``) get a reader that discards what their peers say but keeps them
-connected. Sending never blocks: a link that is down or a peer that does not read drops and
+we send; extra MAVLink outputs (``links.out``, e.g. a ground station) get a MAVLink reader
+whose items are routed as ``"gcs"`` (the session takes only trial-manoeuvre requests from
+them), NMEA outputs (``outputs.nmea_out``) one that discards what their peers say but keeps
+them connected. Sending never blocks: a link that is down or a peer that does not read drops and
 counts (companion.io.links).
 """
 
@@ -18,6 +19,7 @@ from companion.io.links import LinkUrlError, parse_url
 from companion.io.readers import Inbox, InputLink, Received, open_input
 
 NMEA_PORT = 10110
+GCS_INDEX_BASE = 1000   # inbox index of the extra MAVLink outputs (ground stations)
 
 
 def check_urls(cfg) -> str | None:
@@ -61,7 +63,10 @@ class LiveLinks:
             if cfg.links.mavlink:
                 self.autopilot = self._add_input(cfg.links.mavlink, "mavlink", "mav", 0, clock)
             for k, url in enumerate(cfg.links.out):
-                self.outs.append(open_input(url, "discard", name=f"out{k}"))
+                # read as MAVLink onto the inbox, routed as "gcs": of a ground station's
+                # messages only a trial-manoeuvre request is an input (companion.predict.trial)
+                self.outs.append(open_input(url, "mavlink", name=f"out{k}", index=GCS_INDEX_BASE + k,
+                                            inbox=self.inbox, clock=clock))
             for k, url in enumerate(cfg.outputs.nmea_out):
                 try:
                     self.nmea_outs.append(open_input(url, "discard", name=f"nmea_out{k}",
@@ -84,6 +89,8 @@ class LiveLinks:
         return [self._route(r) for r in batch]
 
     def _route(self, r: Received) -> Input:
+        if r.link >= GCS_INDEX_BASE:
+            return Input(r.t_rx_s, "gcs", r.link - GCS_INDEX_BASE, r.payload)
         link = self.inputs[r.link]
         return Input(r.t_rx_s, link.kind, self._source_index[r.link], r.payload)
 

@@ -11,8 +11,10 @@ from companion.engine.sinks import Sinks
 from companion.io.replay import iter_records
 
 
-def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None) -> dict:
-    """Replay ``paths`` (tlogs / NMEA logs) with ``cfg``; returns a summary dict."""
+def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None,
+           until_offset_s: float | None = None) -> dict:
+    """Replay ``paths`` (tlogs / NMEA logs) with ``cfg``; returns a summary dict. With
+    ``until_offset_s`` the replay stops that many seconds after the first record."""
     pipe = Pipeline(cfg, ident_state)
     sinks = Sinks(cfg.outputs, sysid=cfg.links.sysid or 1)
     stats: dict = {}
@@ -25,6 +27,8 @@ def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None) -
             n += 1
             if t_first is None:
                 t_first = rec.t_s
+            if until_offset_s is not None and rec.t_s - t_first > until_offset_s:
+                break
             t_last = rec.t_s
             if rec.kind == "tick":
                 ev = pipe.advance(rec.t_s)

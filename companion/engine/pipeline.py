@@ -28,13 +28,14 @@ from companion.ident.identify import Identifier
 from companion.inputs.mavlink import MavlinkDecoder
 from companion.inputs.nmea import NmeaParser
 from companion.predict.predictor import Predictor
+from companion.predict.trust import TrustStage, is_trial_request
 
 
 @dataclass(frozen=True, slots=True)
 class Event:
     """Something the chain produced: kind 'state' (ShipState), 'params' (dict of floats),
     'prediction' (Prediction), 'status' ((text, is_warning): a change worth telling the
-    bridge, e.g. heading or position lost)."""
+    bridge, e.g. heading or position lost), 'trial' (companion.predict.trial.TrialAnswer)."""
 
     kind: str
     t_s: float
@@ -69,6 +70,7 @@ class Pipeline:
         self.current = CurrentEstimator(cfg.current, observer=CurrentObserver(cfg.observer, scale),
                                         scale=scale)
         self.predictor = Predictor(cfg.predict)
+        self.trust = TrustStage(cfg.corridor, cfg.predict, ship.length_m)   # corridor, advice, trials
         self.model = None
         self.last_state: ShipState | None = None
         self.last_prediction: Prediction | None = None
@@ -115,6 +117,11 @@ class Pipeline:
         With the source clock, the sender's ``time_boot_ms`` mapped to UNIX time by its
         SYSTEM_TIME is used; messages without a boot time take the last such time, and
         messages before the first SYSTEM_TIME are dropped (counted)."""
+        if is_trial_request(msg):   # a what-if from a ground station: answered, never forwarded
+            ans = self.trust.answer(msg, COMPANION_COMPID, self.last_state, self.model, self.ident,
+                                    self.current.estimate, self.predictor)
+            t_ans = self.last_state.t_s if self.last_state is not None else t_rx_s
+            return [Event("trial", t_ans, ans)] if ans is not None else []
         t = t_rx_s
         if self.source_clock:
             t = self._mav_source_time(msg)
@@ -168,6 +175,7 @@ class Pipeline:
         self.sway_source = sway
         self.ident.update(s_id)
         self.predictor.observe(s)
+        self.trust.observe(s)
         if s.t_s >= self._next_params:
             self._next_params = s.t_s + self._params_period
             ev.append(Event("params", s.t_s, self.ident.params_row()))
@@ -191,6 +199,7 @@ class Pipeline:
             self.model = self.ident.snapshot()
             if can:
                 p = self.predictor.predict(s, self.model, est)
+                p = self.trust.publish(p, s, self.model, self.ident, est, self.predictor)
                 self.last_prediction = p
                 self.n_predictions += 1
                 ev.append(Event("prediction", s.t_s, p))

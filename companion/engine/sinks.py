@@ -104,7 +104,22 @@ class Sinks:
                     packets.extend(self.encoder.pack(m) for m in msgs)
                 if self.nmea is not None:
                     self.nmea_lines.extend(self.nmea.sentences(p))
+            elif e.kind == "trial":
+                packets.extend(self._trial(e.payload))
         return packets
+
+    def _trial(self, ans) -> list[bytes]:
+        """COMMAND_ACK to the requester, then one PREDPATH per trial path (docs/outputs.md)."""
+        from companion.predict.trial import MAV_CMD_TRIAL, TRIAL_ARRAY_ID_BASE, trial_orders
+        if ans.reason:
+            log.info("trial request %d from %s: %s", ans.request_id, ans.requester, ans.reason)
+        if self.encoder is None:
+            return []
+        enc = self.encoder
+        out = [enc.pack(enc.command_ack(MAV_CMD_TRIAL, ans.result, *ans.requester))]
+        for req, p in zip(ans.requests, ans.predictions):
+            out.append(enc.pack(enc.predpath(p, TRIAL_ARRAY_ID_BASE + max(ans.request_id, 0), trial_orders(req))))
+        return out
 
     def take_nmea(self) -> list[str]:
         out, self.nmea_lines = self.nmea_lines, []

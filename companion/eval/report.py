@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.core.geo import LocalFrame
+from companion.eval.plots import draw_corridor
 from companion.formats.predictions import read_predictions
 
 
@@ -71,6 +72,7 @@ def plot_predictions(predictions, out_dir, held_csv=None, epoch_s: float = 0.0,
                 pn = np.array([frame.to_ned(q[1], q[2]) for q in p.path])
                 ax.plot(hn[:, 1], hn[:, 0], "k-", lw=2, label="held-order truth")
                 ax.plot(pn[:, 1], pn[:, 0], "--", color="tab:blue", lw=1.5, label=f"predicted ({p.model})")
+                draw_corridor(ax, p, frame, label=f"{100 * p.corridor_p:.0f} % corridor")
                 ax.set_aspect("equal")
                 ax.set_title(f"t = {p.t - epoch_s:.0f} s")
                 ax.set_xlabel("east (m)")

@@ -50,6 +50,19 @@ class Prediction:
     model_usable: bool = False
     inputs_valid: bool = False
     current_mode: str = "none"
+    # uncertainty corridor (companion.predict.corridor; docs/outputs.md "Corridor"): per path
+    # point the along- and cross-track half-widths (m) of the ellipse holding the true point
+    # with probability corridor_p; max-roll intervals (deg, lo/hi; nan = max roll unknown)
+    corridor_p: float = math.nan
+    along_hw_m: list[float] = field(default_factory=list)
+    cross_hw_m: list[float] = field(default_factory=list)
+    corridor_inflation: float = math.nan
+    max_roll_port_iv_deg: tuple[float, float] = (math.nan, math.nan)
+    max_roll_stbd_iv_deg: tuple[float, float] = (math.nan, math.nan)
+    null_zone: bool = False         # path within the null zone: the straight heading line is shown
+    rudder_adv_port_deg: float = math.nan   # roll-limited rudder advice (deg, >= 0; nan = off)
+    rudder_adv_stbd_deg: float = math.nan
+    trial: str = ""                 # a trial manoeuvre's label ("" = the prediction with present orders)
     ne_m: list[tuple[float, float]] = field(default_factory=list, compare=False, repr=False)
 
     def end_point(self) -> tuple[float, float, float, float, float]:
@@ -90,6 +103,16 @@ def to_json_obj(p: Prediction) -> dict:
         "current_mode": p.current_mode,
         "path": [[_r(t, _DEC_TIME), _r(la, _DEC_LATLON), _r(lo, _DEC_LATLON),
                   _r(h, _DEC_ANGLE), _r(ro, _DEC_ANGLE)] for (t, la, lo, h, ro) in p.path],
+        "corridor_p": _r(p.corridor_p, _DEC_TIME),
+        "corridor_inflation": _r(p.corridor_inflation, _DEC_TIME),
+        "along_hw_m": [_r(x, _DEC_SPEED) for x in p.along_hw_m],
+        "cross_hw_m": [_r(x, _DEC_SPEED) for x in p.cross_hw_m],
+        "max_roll_port_iv_deg": [_r(x, _DEC_ANGLE) for x in p.max_roll_port_iv_deg],
+        "max_roll_stbd_iv_deg": [_r(x, _DEC_ANGLE) for x in p.max_roll_stbd_iv_deg],
+        "null_zone": bool(p.null_zone),
+        "rudder_adv_port_deg": _r(p.rudder_adv_port_deg, _DEC_ANGLE),
+        "rudder_adv_stbd_deg": _r(p.rudder_adv_stbd_deg, _DEC_ANGLE),
+        "trial": p.trial,
     }
 
 
@@ -118,7 +141,20 @@ def loads(line: str) -> Prediction:
         end_heading_deg=_f(d.get("end_heading_deg")), horizon_s=_f(d.get("horizon_s")),
         roll_deg=_f(d.get("roll_deg")), model_usable=bool(d.get("model_usable", False)),
         inputs_valid=bool(d.get("inputs_valid", False)), current_mode=str(d.get("current_mode", "none")),
+        corridor_p=_f(d.get("corridor_p")), corridor_inflation=_f(d.get("corridor_inflation")),
+        along_hw_m=[_f(x) for x in d.get("along_hw_m", [])],
+        cross_hw_m=[_f(x) for x in d.get("cross_hw_m", [])],
+        max_roll_port_iv_deg=_pair(d.get("max_roll_port_iv_deg")),
+        max_roll_stbd_iv_deg=_pair(d.get("max_roll_stbd_iv_deg")),
+        null_zone=bool(d.get("null_zone", False)), trial=str(d.get("trial", "")),
+        rudder_adv_port_deg=_f(d.get("rudder_adv_port_deg")), rudder_adv_stbd_deg=_f(d.get("rudder_adv_stbd_deg")),
     )
+
+
+def _pair(v) -> tuple[float, float]:
+    if not v or len(v) != 2:
+        return (math.nan, math.nan)
+    return (_f(v[0]), _f(v[1]))
 
 
 class PredictionWriter:

@@ -75,6 +75,9 @@ class PredictConfig:
     first_step_noise: bool = True      # first step with the ELS noise terms (eq. 4.15-4.17)
     prime_speed_update: bool = True    # prime-I model: v = v' U[k+1], not v' U[k] (speed loss in turns)
     correct_roll_bias: bool = True     # publish true roll: predicted measured roll - identified bias
+    # published-path options (companion.predict.trust; docs/outputs.md)
+    null_zone_L: float = 0.0           # > 0: the straight heading line unless the path leaves it by this x L
+    roll_limit_deg: float = 0.0        # > 0: roll-limited rudder advice (RUDADV_P / RUDADV_S)
 
 
 class RudderRateEstimator:

@@ -1,0 +1,818 @@
+"""How far to trust the path: uncertainty corridor and max-roll interval (docs/outputs.md
+"Corridor"; Pollard 2003 sec. VI: the ELS covariance is computed but unused).
+
+An ensemble of the identified model, integrated as one numpy array with a leading member axis:
+
+- **parameter draws**: per MISO output (thesis III.B.6: each its own P) theta ~ N(theta_hat,
+  s^2 m P) with s^2 the output's recent one-step (prior) error variance (the ELS P is the
+  covariance per unit noise variance, thesis eq. 3.20) and m the steps of the integrated
+  regression (``IdentConfig.diff_window_s``): overlapping windows count each datum m times, so
+  P alone is m-fold over-confident. Antithetic pairs (z, -z) keep the ensemble centred;
+- **state draws**: the start state's uncertainty (heading, yaw and roll rate, roll, speed) at the
+  pre-filter's noise figures and the current estimate's;
+- **integration**: the same prime-I rate model as the predictor (x' += tau (A' x' + B' delta +
+  N' t(x') + e0'), tau = h U / L, surge eq. 2.6, kinematics with cos phi) at a coarser step
+  (``step_LU`` in L/U0) with Heun's method, the rudder moving toward the order at the observed
+  slew rate as in the predictor.
+
+The corridor is the ensemble's spread about its own nominal member (mean parameters, mean
+state), put around the published path: per point the along- and cross-track standard
+deviations (axes: the nominal course over ground there) times ``k = sqrt(-2 ln(1 - p))``, so
+the true point lies inside the ellipse with these semi-axes with probability p (2-D Gaussian).
+
+**Calibration** (``Calibrator``): P under forgetting and a linear model on a nonlinear ship are
+over-confident, so the spread is multiplied by a factor measured on the ship's own track:
+every published prediction whose orders (rudder and RPM order, or the rudder angle where no
+order is known) stayed unchanged until now is scored at its offset ``t - t0`` against the
+present pre-filtered position: the squared Mahalanobis distance d^2 with the raw spread; the
+factor for an offset bucket is sqrt(quantile_p(d^2) / chi2_2(p)), so that p of recent points
+fall inside. A bucket with too few scored points takes the larger of ``young_inflation`` and
+the nearest shorter bucket's factor: a young model draws a wide corridor, not a wrong narrow
+one. The max-roll interval is inflated by the same factor at the horizon.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.core.units import DEG
+
+
+@dataclass
+class CorridorConfig:
+    """Uncertainty corridor and its calibration (docs/outputs.md "Corridor")."""
+
+    enabled: bool = True
+    probability: float = 0.95       # the corridor's stated probability (0.5 .. 0.999)
+    members: int = 24               # ensemble draws (antithetic pairs) besides the nominal one
+    step_LU: float = 0.08           # ensemble step in L/U0 (2 s for L/U0 = 25 s) ...
+    max_step_s: float = 2.0         # ... at most this
+    max_steps: int = 600            # bound on the ensemble's steps (small craft, long horizons)
+    seed: int = 2003                # the draws are fixed: same log -> same corridor
+    overlap_inflation: bool = True  # s^2 m P (module docstring), not s^2 P
+    noise_ewma_s: float = 60.0      # time constant of the one-step error variance s^2
+    # start-state uncertainty, 1 sigma (sensor figures: the pre-filter's posterior is tighter)
+    heading_std_deg: float = 0.1
+    yaw_rate_std_degps: float = 0.01
+    roll_std_deg: float = 0.05
+    roll_rate_std_degps: float = 0.02
+    speed_std_mps: float = 0.02
+    current_std_mps: float = 0.03   # a valid current estimate (Doppler log, 20 s smoothing)
+    current_unknown_std_mps: float = 0.25   # no estimate yet: a tidal current's prior (~0.5 kn)
+    # calibration on the ship's own track (hindcasts)
+    calib_every_s: float = 2.5      # a hindcast every this many seconds
+    calib_bucket_s: float = 10.0    # offsets grouped in buckets this wide
+    calib_window: int = 120         # last N scored points per bucket (5 min of hindcasts)
+    calib_min: int = 24             # fewer: the bucket is young
+    young_inflation: float = 3.0    # factor of a young bucket (at least)
+    inflation_min: float = 0.25
+    inflation_max: float = 50.0
+    # max-roll spread = ensemble spread (+) roll sensor / identified roll-bias uncertainty (+)
+    # a share of the predicted heel change (the linear roll model's error, README "Limits")
+    roll_std_floor_deg: float = 0.25
+    roll_model_rel: float = 0.1
+    roll_unknown_deg: float = 45.0  # an upper max-roll bound above this: max roll not published
+
+    def __post_init__(self) -> None:
+        if not 0.5 <= self.probability <= 0.999:
+            raise ValueError("corridor.probability must be in [0.5, 0.999], e.g. 0.95")
+        if self.members < 2 or self.members % 2:
+            raise ValueError("corridor.members must be an even number >= 2 (antithetic pairs), e.g. 24")
+        if not (self.step_LU > 0 and self.max_step_s > 0 and self.max_steps >= 10):
+            raise ValueError("corridor.step_LU and max_step_s must be > 0, max_steps >= 10")
+        if not 1.0 <= self.young_inflation <= self.inflation_max or self.inflation_min <= 0:
+            raise ValueError("corridor: 0 < inflation_min, 1 <= young_inflation <= inflation_max")
+
+
+def ellipse_k(p: float) -> float:
+    """Semi-axis in sigmas of the 2-D Gaussian ellipse holding probability p (chi2 with 2 dof)."""
+    return math.sqrt(-2.0 * math.log(1.0 - p))
+
+
+def interval_z(p: float) -> float:
+    """Two-sided 1-D Gaussian interval half-width in sigmas for probability p."""
+    return statistics.NormalDist().inv_cdf(0.5 + 0.5 * p)
+
+
+# ---- the ensemble model ----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class EnsembleParams:
+    """Identified-model parameters for ``Mp`` members (member 0 = the estimate itself).
+
+    ``theta`` (Mp, 3, nz): prime-I rate coefficients of v', p', r' on the regressor
+    ``[v', p', r', phi, delta, terms(x')..., 1]`` (zero rows for outputs the model lacks: held);
+    ``surge`` (Mp, ns) on ``surge_regressor``'s layout, or None for constant surge."""
+
+    theta: np.ndarray
+    surge: np.ndarray | None
+    terms: tuple[str, ...]
+    surge_terms: tuple[str, ...]
+    outputs: tuple[str, ...]
+    length_m: float
+    u0_mps: float
+    n_ref_rpm: float
+    h_s: float
+
+    @property
+    def n_members(self) -> int:
+        return self.theta.shape[0]
+
+
+def _stdnormal(cfg: CorridorConfig, n: int) -> np.ndarray:
+    """(members, n) fixed antithetic standard-normal draws (seeded: deterministic)."""
+    half = cfg.members // 2
+    z = np.random.default_rng(cfg.seed).standard_normal((half, n))
+    return np.concatenate([z, -z])
+
+
+class NoiseTracker:
+    """Recent one-step prediction error variance s^2 per estimator, sampled at the
+    publication rate from ``MisoEstimator.last_error`` (an exponentially weighted mean)."""
+
+    def __init__(self, tau_s: float) -> None:
+        self.tau_s = tau_s
+        self.var: dict[int, float] = {}
+        self.t_last = math.nan
+
+    def update(self, t_s: float, errors: list[float]) -> list[float]:
+        dt = t_s - self.t_last if math.isfinite(self.t_last) else math.inf
+        self.t_last = t_s
+        a = 1.0 - math.exp(-dt / self.tau_s) if dt > 0 else 0.0
+        out = []
+        for i, e in enumerate(errors):
+            v = self.var.get(i)
+            if math.isfinite(e):
+                e2 = e * e
+                v = e2 if v is None else v + max(a, 0.02) * (e2 - v)
+                self.var[i] = v
+            out.append(v if v is not None else math.nan)
+        return out
+
+
+def draw_params(ident, model, cfg: CorridorConfig, noise_var: list[float]) -> EnsembleParams | None:
+    """Member 0 = the snapshot's estimate; members 1.. drawn from each MISO output's
+    N(theta, s^2 m P) over its base parameters (the ELS noise terms only act on the first
+    prediction step and are left out). None when the estimators cannot be read."""
+    try:
+        states = tuple(ident.states)
+        outputs = tuple(ident.outputs)
+        terms = tuple(ident.terms)
+        ests = list(ident.est)
+    except AttributeError:
+        return None
+    col = {"v": 0, "p": 1, "r": 2, "phi": 3}
+    nt = len(terms)
+    nz = 4 + 1 + nt + 1
+    Mp = cfg.members + 1
+    m = float(ident.cfg.diff_steps) if cfg.overlap_inflation else 1.0
+    theta = np.zeros((Mp, 3, nz))
+    total = sum(e.n_base for e in ests) + (ident.surge_est.n_base if ident.surge_est is not None else 0)
+    Z = _stdnormal(cfg, total)
+    off = 0
+    for i, (o, est) in enumerate(zip(outputs, ests)):
+        nb = est.n_base
+        mean = np.asarray(est.theta[:nb], float)
+        P = np.asarray(est.P[:nb, :nb], float)
+        s2 = noise_var[i] if i < len(noise_var) and math.isfinite(noise_var[i]) else 1.0
+        dev = _chol_draws(P * (s2 * m), Z[:, off:off + nb])
+        off += nb
+        if dev is None:
+            return None
+        cols = [col[s] for s in states] + [4] + [5 + j for j in range(nt)]
+        if nb > len(cols):
+            cols.append(nz - 1)            # the bias column (when that output has one)
+        row = col[o]
+        theta[0, row, cols] = mean
+        theta[1:, row, cols] = mean + dev
+    surge = None
+    se = ident.surge_est
+    if se is not None and getattr(model, "surge_kind", "") == "nonlinear":
+        nb = se.n_base
+        mean = np.asarray(se.theta[:nb], float)
+        s2 = noise_var[len(ests)] if len(noise_var) > len(ests) and math.isfinite(noise_var[len(ests)]) else 1.0
+        ms = float(ident.cfg.surge_diff_steps) if cfg.overlap_inflation else 1.0
+        dev = _chol_draws(np.asarray(se.P[:nb, :nb], float) * (s2 * ms), Z[:, off:off + nb])
+        if dev is None:
+            return None
+        surge = np.empty((Mp, nb))
+        surge[0] = mean
+        surge[1:] = mean + dev
+    return EnsembleParams(theta=theta, surge=surge, terms=terms,
+                          surge_terms=tuple(getattr(model, "surge_terms", ())), outputs=outputs,
+                          length_m=float(model.length_m), u0_mps=float(model.u0_mps),
+                          n_ref_rpm=float(model.n_ref_rpm), h_s=float(model.h_s))
+
+
+def _chol_draws(C: np.ndarray, z: np.ndarray) -> np.ndarray | None:
+    """z @ L^T with C = L L^T (eigen-decomposition: C may be only semi-definite)."""
+    if not np.all(np.isfinite(C)):
+        return None
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    Lm = V * np.sqrt(np.maximum(w, 0.0))
+    return z @ Lm.T
+
+
+# ---- inputs: rudder and shaft toward their orders --------------------------------------------
+
+@dataclass(frozen=True)
+class OrderSchedule:
+    """Orders for one path: from ``t_s`` (offset from the start) on, rudder order (effective
+    rudder, rad; nan = keep the present order/rudder) and shaft order (rpm; nan = keep)."""
+
+    steps: tuple[tuple[float, float, float], ...]   # (t_offset_s, rudder_order_rad, rpm_order)
+
+    @staticmethod
+    def held() -> OrderSchedule:
+        return OrderSchedule(())
+
+
+@dataclass(frozen=True)
+class InputTrack:
+    """Rudder and thrust inputs at the ensemble's nodes, one row per path: (T, K+1)."""
+
+    delta_rad: np.ndarray
+    delta_sq_rad2: np.ndarray
+    n_abs_n_rpm2: np.ndarray
+    thrust_known: bool
+
+
+def input_track(state, schedules: list[OrderSchedule], t_nodes: np.ndarray, pcfg,
+                rudder_rate_radps: float) -> InputTrack:
+    """The rudder moved toward its order rate-limited at the observed slew rate with the
+    servo lag inside (as ``Predictor``), the shaft toward its order with a first-order lag,
+    sub-stepped at the model step so the rate limit acts as in the predictor."""
+    n_rud = max(1, len(state.rudders_rad))
+    d0 = state.delta_rad if math.isfinite(state.delta_rad) else 0.0
+    o0 = state.delta_order_rad if (pcfg.follow_rudder_order and math.isfinite(state.delta_order_rad)) else math.nan
+    lim = pcfg.rudder_limit_deg * DEG * n_rud
+    tc = pcfg.rudder_servo_tc_s
+    n_now = state.n_rpm
+    nabs0 = state.n_abs_n_rpm2 if math.isfinite(state.n_abs_n_rpm2) else 0.0
+    thrust_known = state.ok("n_abs_n_rpm2")
+    nper = nabs0 / (n_now * abs(n_now)) if (math.isfinite(n_now) and abs(n_now) > 1e-6) else math.nan
+    n_ord0 = state.n_order_rpm if (pcfg.follow_rpm_order and math.isfinite(state.n_order_rpm)) else math.nan
+    T, K1 = len(schedules), len(t_nodes)
+    D = np.empty((T, K1))
+    S = np.empty((T, K1))
+    NN = np.empty((T, K1))
+    sub = 0.2
+    for j, sch in enumerate(schedules):
+        delta, order = d0, o0
+        n_cur, n_ord = n_now, n_ord0
+        steps = sorted(sch.steps)
+        si = 0
+        t = 0.0
+        for k, tk in enumerate(t_nodes):
+            while t < tk - 1e-9:
+                while si < len(steps) and steps[si][0] <= t + 1e-9:
+                    _, ro, no = steps[si]
+                    if math.isfinite(ro):
+                        order = min(max(ro, -lim), lim)
+                    if math.isfinite(no):
+                        n_ord = no
+                    si += 1
+                t_end = min(tk, steps[si][0]) if si < len(steps) else tk
+                seg = t_end - t
+                if math.isfinite(order):
+                    tt = 0.0
+                    while tt < seg - 1e-9 and abs(order - delta) > 1e-9:
+                        h = min(sub, seg - tt)
+                        lag = 1.0 - math.exp(-h / tc) if tc > 0 else 1.0
+                        mx = rudder_rate_radps * n_rud * h
+                        delta += min(max((order - delta) * lag, -mx), mx)
+                        tt += h
+                if math.isfinite(n_ord) and math.isfinite(n_cur):
+                    a = math.exp(-seg / pcfg.shaft_tc_s) if pcfg.shaft_tc_s > 0 else 0.0
+                    n_cur = n_ord + (n_cur - n_ord) * a
+                t = t_end
+            D[j, k] = delta
+            # sum of squares of equal rudders (eq. 2.1) once the rudder moves, else as measured
+            S[j, k] = state.delta_sq_rad2 if (not math.isfinite(order) and math.isfinite(state.delta_sq_rad2)) \
+                else delta * delta / n_rud
+            if math.isfinite(nper) and math.isfinite(n_cur):
+                NN[j, k] = nper * n_cur * abs(n_cur)
+            elif math.isfinite(n_ord) and not math.isfinite(nper):
+                NN[j, k] = max(1, len(state.shafts_rpm)) * n_ord * abs(n_ord)   # ship stopped: eq. 2.2
+            else:
+                NN[j, k] = nabs0
+    return InputTrack(D, S, NN, thrust_known)
+
+
+# ---- integration ------------------------------------------------------------------------------
+
+@dataclass
+class EnsembleStart:
+    """Start state per member (arrays broadcastable to (T, Mp))."""
+
+    u: np.ndarray
+    v: np.ndarray
+    p: np.ndarray
+    r: np.ndarray
+    phi: np.ndarray
+    psi: np.ndarray
+    cn: np.ndarray
+    ce: np.ndarray
+
+
+@dataclass(frozen=True)
+class EnsembleRun:
+    """Integrated members at the nodes: arrays (T, Mp, K+1); ``t_s`` (K+1,)."""
+
+    t_s: np.ndarray
+    north_m: np.ndarray
+    east_m: np.ndarray
+    psi_rad: np.ndarray
+    phi_rad: np.ndarray
+    vn_mps: np.ndarray
+    ve_mps: np.ndarray
+
+
+def _surge_terms(a: np.ndarray, inputs: InputTrack, ep: EnsembleParams):
+    """``companion.ident.identify.surge_acc`` split for the inner loop: per member the state
+    coefficients on (u, |u|u, v r, r^2, v^2) and per (path, member, node) the input part
+    (delta^2, n|n|, u|n| and the constant), so a step costs five products."""
+    U0, L, nr = ep.u0_mps, ep.length_m, ep.n_ref_rpm
+    U2 = U0 * U0
+    cu, cuu, cvr, crr = a[:, 0] / U0, a[:, 1] / U2, a[:, 2] * L / U2, a[:, 3] * L * L / U2
+    dsq, nn = inputs.delta_sq_rad2[:, None, :], inputs.n_abs_n_rpm2[:, None, :]   # (T, 1, K)
+    c = a[:, 4, None] * dsq + a[:, 5, None] * nn / (nr * nr)
+    cvv = np.zeros_like(cu)
+    gu = np.zeros_like(c)
+    i = 6
+    for t in ep.surge_terms:
+        if t == "vv":
+            cvv = a[:, i] / U2
+        else:   # "un": u |n| with |n| = sqrt|n|n|
+            gu = gu + a[:, i, None] * np.copysign(np.sqrt(np.abs(nn)), nn) / (U0 * nr)
+        i += 1
+    c = c + a[:, i, None]
+    return cu, cuu, cvr, crr, cvv, c, gu
+
+
+def integrate(ep: EnsembleParams, start: EnsembleStart, inputs: InputTrack, t_nodes: np.ndarray,
+              roll_kinematics: bool = True) -> EnsembleRun:
+    """Heun's method on the prime-I rate model for every (path, member) at once: one array
+    of shape (8, T x Mp) holds u, v', p', r', phi, psi, north, east."""
+    from companion.ident.identify import LATERAL_TERMS
+    fns = tuple(LATERAL_TERMS[t] for t in ep.terms)
+    L, U0 = ep.length_m, ep.u0_mps
+    T = inputs.delta_rad.shape[0]
+    Mp = ep.n_members
+    B = T * Mp
+    K1 = len(t_nodes)
+    th = np.broadcast_to(ep.theta[None], (T,) + ep.theta.shape).reshape(B, 3, -1)
+    nz = th.shape[2]
+    Zr = np.empty((B, nz))
+    Zr[:, nz - 1] = 1.0
+    delta = np.repeat(inputs.delta_rad, Mp, axis=0).T.copy()            # (K, B)
+    surge_on = ep.surge is not None and inputs.thrust_known
+    if surge_on:
+        cu, cuu, cvr, crr, cvv, c, gu = _surge_terms(ep.surge, inputs, ep)
+        tile = lambda x: np.tile(x, T)                                    # noqa: E731
+        cu, cuu, cvr, crr, cvv = map(tile, (cu, cuu, cvr, crr, cvv))
+        c = np.broadcast_to(c, (T, Mp, K1)).reshape(B, K1).T.copy()
+        gu = np.broadcast_to(gu, (T, Mp, K1)).reshape(B, K1).T.copy()
+        k_u = U0 * U0 / L
+    has_p = "p" in ep.outputs
+
+    def bc(x):
+        return np.broadcast_to(np.asarray(x, float), (T, Mp)).reshape(B).copy()
+
+    Y = np.zeros((8, B))
+    u0, v0 = bc(start.u), bc(start.v)
+    U = np.maximum(np.sqrt(u0 * u0 + v0 * v0), 1e-3)
+    Y[0] = u0
+    Y[1] = v0 / U
+    Y[2] = bc(start.p) * L / U if has_p else 0.0
+    Y[3] = bc(start.r) * L / U
+    Y[4] = bc(start.phi)
+    Y[5] = bc(start.psi)
+    cn, ce = bc(start.cn), bc(start.ce)
+    F = np.empty((8, B))
+
+    U_min = 0.1 * U0   # prime-I rates are not identified near U = 0: evaluated at 0.1 U0 there
+
+    def deriv(Y, k, F):
+        u, vp, pp, rp, phi, psi = Y[0], Y[1], Y[2], Y[3], Y[4], Y[5]
+        U = np.maximum(np.abs(u) / np.sqrt(np.maximum(1.0 - vp * vp, 0.1)), U_min)
+        Zr[:, 0] = vp
+        Zr[:, 1] = pp
+        Zr[:, 2] = rp
+        Zr[:, 3] = phi
+        Zr[:, 4] = delta[k]
+        if fns:
+            kk = (U0 * U0) / (U * U)
+            for j, f in enumerate(fns):
+                Zr[:, 5 + j] = f(vp, pp, rp, phi, kk)
+        g = U / L
+        F[1:4] = np.einsum("bz,boz->ob", Zr, th) * g
+        v = vp * U
+        r = rp * g
+        if surge_on:
+            F[0] = k_u * (u * (cu + gu[k]) + cuu * np.abs(u) * u + cvr * v * r + crr * r * r
+                          + cvv * v * v + c[k])
+        else:
+            F[0] = 0.0
+        F[4] = pp * g
+        if roll_kinematics:
+            cphi = np.cos(phi)
+            F[5] = r * cphi
+            vc = v * cphi
+        else:
+            F[5] = r
+            vc = v
+        cs, sn = np.cos(psi), np.sin(psi)
+        F[6] = u * cs - vc * sn + cn
+        F[7] = u * sn + vc * cs + ce
+        return F
+
+    # a ship going ahead with no astern thrust cannot gather sternway: u stays >= 0 (the surge
+    # model, identified ahead, would extrapolate through zero after "stop engine")
+    ahead = bool(np.all(Y[0] >= 0.0) and np.all(inputs.n_abs_n_rpm2 >= 0.0))
+    out = np.empty((K1, 6, B))        # north, east, psi, phi, vn, ve
+    F0 = deriv(Y, 0, F).copy()
+    F1 = np.empty((8, B))
+    with np.errstate(all="ignore"):
+        for k in range(K1):
+            out[k, 0:2] = Y[6:8]
+            out[k, 2] = Y[5]
+            out[k, 3] = Y[4]
+            out[k, 4:6] = F0[6:8]
+            if k + 1 == K1:
+                break
+            h = float(t_nodes[k + 1] - t_nodes[k])
+            deriv(Y + h * F0, k + 1, F1)
+            Y += (0.5 * h) * (F0 + F1)
+            if ahead:
+                np.maximum(Y[0], 0.0, out=Y[0])
+            deriv(Y, k + 1, F0)
+    res = out.transpose(1, 2, 0).reshape(6, T, Mp, K1)
+    return EnsembleRun(t_nodes, res[0], res[1], res[2], res[3], res[4], res[5])
+
+
+# ---- spread -> corridor ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Spread:
+    """Raw (uncalibrated) 1-sigma ensemble spread about the nominal member, per node, and the
+    max-roll spread. Arrays (T, K+1) / (T,)."""
+
+    t_s: np.ndarray
+    along_std_m: np.ndarray
+    cross_std_m: np.ndarray
+    roll_port_std_deg: np.ndarray
+    roll_stbd_std_deg: np.ndarray
+    roll_diverged: np.ndarray        # bool (T,): members' max roll unbounded / non-finite
+    nominal: EnsembleRun             # member 0 of each path (T, 1, K+1)
+
+
+def _robust_std(dev: np.ndarray) -> np.ndarray:
+    """1 sigma from the members' deviations (T, M, K) about the nominal: the 68.3 % quantile
+    of |deviation| (a Gaussian's sigma), diverged members counting as infinitely far. Robust
+    to the few wild draws of a young model; infinite only when more than a third diverge."""
+    a = np.abs(dev)
+    a[~np.isfinite(a)] = np.inf
+    return np.quantile(a, 0.6827, axis=1, method="higher")
+
+
+def spread(run: EnsembleRun, roll_bias_rad: float = 0.0) -> Spread:
+    """Members that diverge (an early model's wild draws) make the spread infinite: unbounded."""
+    with np.errstate(all="ignore"):
+        return _spread(run, roll_bias_rad)
+
+
+def _spread(run: EnsembleRun, roll_bias_rad: float) -> Spread:
+    n, e = run.north_m, run.east_m
+    dn = n[:, 1:, :] - n[:, :1, :]
+    de = e[:, 1:, :] - e[:, :1, :]
+    vn, ve = run.vn_mps[:, :1, :], run.ve_mps[:, :1, :]
+    sp = np.hypot(vn, ve)
+    with np.errstate(all="ignore"):
+        tn = np.where(sp > 1e-6, vn / sp, np.cos(run.psi_rad[:, :1, :]))
+        te = np.where(sp > 1e-6, ve / sp, np.sin(run.psi_rad[:, :1, :]))
+    along = dn * tn + de * te
+    cross = -dn * te + de * tn
+    a_std = _robust_std(along)
+    c_std = _robust_std(cross)
+    phi = np.degrees(run.phi_rad - roll_bias_rad)
+    wild = ~np.isfinite(phi).all(axis=2) | (np.abs(phi) > 90.0).any(axis=2)    # (T, Mp): capsized
+    port = np.maximum(0.0, -phi.min(axis=2))
+    stbd = np.maximum(0.0, phi.max(axis=2))
+    port[wild] = np.inf
+    stbd[wild] = np.inf
+    rp = _robust_std((port[:, 1:] - port[:, :1])[..., None])[:, 0]
+    rs = _robust_std((stbd[:, 1:] - stbd[:, :1])[..., None])[:, 0]
+    div = wild[:, 0] | ~np.isfinite(rp) | ~np.isfinite(rs)
+    nominal = EnsembleRun(run.t_s, n[:, :1], e[:, :1], run.psi_rad[:, :1], run.phi_rad[:, :1],
+                          vn, ve)
+    return Spread(run.t_s, a_std, c_std, rp, rs, div, nominal)
+
+
+# ---- calibration ------------------------------------------------------------------------------
+
+class Calibrator:
+    """Inflation factors from hindcasts (module docstring): squared Mahalanobis distances of
+    the ship's own track from hindcast ensembles, per offset bucket, and the roll analogue."""
+
+    def __init__(self, cfg: CorridorConfig, horizon_s: float) -> None:
+        self.cfg = cfg
+        self.nb = max(1, int(math.ceil(horizon_s / cfg.calib_bucket_s - 1e-9)))
+        self.d2: list[deque] = [deque(maxlen=cfg.calib_window) for _ in range(self.nb)]
+        self.roll: deque = deque(maxlen=cfg.calib_window)
+        self.n_scored = 0
+
+    def add(self, t_off: np.ndarray, d2: np.ndarray) -> None:
+        for t, d in zip(t_off, d2):
+            if t > 0 and math.isfinite(d):
+                self.d2[min(self.nb - 1, int(t / self.cfg.calib_bucket_s - 1e-9))].append(float(d))
+                self.n_scored += 1
+
+    def add_roll(self, d: float) -> None:
+        if math.isfinite(d):
+            self.roll.append(abs(d))
+
+    def factors(self, probability: float | None = None) -> np.ndarray:
+        """Inflation per bucket for ``probability`` (default the configured one): the factor
+        that puts that share of the recent hindcast points inside the ellipse; a young
+        bucket takes the larger of ``young_inflation`` and the shorter bucket's factor."""
+        c = self.cfg
+        p = c.probability if probability is None else probability
+        chi2 = -2.0 * math.log(1.0 - p)
+        out = np.empty(self.nb)
+        prev = c.young_inflation
+        for b, q in enumerate(self.d2):
+            if len(q) >= c.calib_min:
+                f = math.sqrt(float(np.quantile(np.fromiter(q, float), p)) / chi2)
+                f = min(max(f, c.inflation_min), c.inflation_max)
+            else:
+                f = max(prev, c.young_inflation)
+            out[b] = f
+            prev = f
+        return out
+
+    def factor_at(self, t_off: np.ndarray, probability: float | None = None) -> np.ndarray:
+        f = self.factors(probability)
+        centres = (np.arange(self.nb) + 1.0) * self.cfg.calib_bucket_s
+        return np.interp(t_off, centres, f)
+
+    def roll_factor(self, probability: float | None = None) -> float:
+        c = self.cfg
+        p = c.probability if probability is None else probability
+        if len(self.roll) < c.calib_min:
+            return max(c.young_inflation, float(self.factors(p)[-1]))
+        f = float(np.quantile(np.fromiter(self.roll, float), p)) / interval_z(p)
+        return min(max(f, c.inflation_min), c.inflation_max)
+
+
+# ---- the engine the pipeline calls ----------------------------------------------------------
+
+@dataclass
+class CorridorResult:
+    """Calibrated corridor for one path, at its track offsets."""
+
+    probability: float
+    t_s: np.ndarray
+    along_hw_m: np.ndarray
+    cross_hw_m: np.ndarray
+    along_std_raw_m: np.ndarray
+    cross_std_raw_m: np.ndarray
+    inflation: np.ndarray
+    roll_port_deg: tuple[float, float]      # interval of the port max roll (nan, nan if unknown)
+    roll_stbd_deg: tuple[float, float]
+    roll_known: bool
+
+
+@dataclass(frozen=True)
+class _Pub:
+    """What a hindcast needs of a past publication."""
+
+    t_s: float
+    state: object
+    params: EnsembleParams
+    current: object
+
+
+class Corridor:
+    """Ensemble corridor + calibration (module docstring).
+
+    ``observe(state)`` every state; ``attach(prediction, state, model, ident, current,
+    rudder_rate)`` at publication: sets the prediction's corridor fields (and runs a hindcast
+    every ``calib_every_s``)."""
+
+    def __init__(self, cfg: CorridorConfig, pcfg) -> None:
+        self.cfg = cfg
+        self.pcfg = pcfg
+        self.calib = Calibrator(cfg, pcfg.horizon_s)
+        self.noise = NoiseTracker(cfg.noise_ewma_s)
+        self._ep_key = None
+        self._ep = None
+        self._hist: deque = deque()        # recent states (hindcast inputs and track)
+        self._pubs: deque = deque()        # recent publications
+        self._next_hind = -math.inf
+        self.n_hindcasts = 0
+
+    def observe(self, state) -> None:
+        h = self._hist
+        if h and state.t_s <= h[-1].t_s:
+            h.clear()                       # time went back (a new log): start over
+        h.append(state)
+        keep = self.pcfg.horizon_s + 2 * self.cfg.calib_every_s + 5.0
+        while h and h[0].t_s < state.t_s - keep:
+            h.popleft()
+
+    # -- ensemble set-up shared with trial manoeuvres ------------------------------------------
+    def nodes(self, model, horizon_s: float | None = None) -> np.ndarray:
+        c = self.cfg
+        L, U0 = float(model.length_m), float(model.u0_mps)
+        h = min(c.max_step_s, c.step_LU * L / U0)
+        H = float(self.pcfg.horizon_s if horizon_s is None else horizon_s)
+        n = int(min(c.max_steps, max(10, math.ceil(H / h - 1e-9))))
+        every = self.pcfg.track_every_s
+        if every > 0 and abs(H / every - round(H / every)) < 1e-9:
+            m = int(round(H / every))       # nodes on the published track spacing where possible
+            n = m * max(1, int(math.ceil(n / m - 1e-9))) if n > m else m
+        return np.linspace(0.0, H, n + 1)
+
+    def params(self, ident, model) -> EnsembleParams | None:
+        """Parameter draws for the model snapshot (cached per snapshot)."""
+        key = (id(model), getattr(model, "t_s", None), getattr(model, "n_updates", None))
+        if key == self._ep_key:
+            return self._ep
+        errs = [e.last_error for e in ident.est]
+        if ident.surge_est is not None:
+            errs.append(ident.surge_est.last_error)
+        var = self.noise.update(float(getattr(model, "t_s", math.nan)), errs)
+        self._ep = draw_params(ident, model, self.cfg, var)
+        self._ep_key = key
+        return self._ep
+
+    def start(self, state, current, n_members: int) -> EnsembleStart:
+        c = self.cfg
+        Z = np.vstack([np.zeros(8), _stdnormal(c, 8)])[:n_members]   # member 0: the mean state
+        u = state.u_mps if math.isfinite(state.u_mps) else (
+            current.surge_mps if current is not None and math.isfinite(current.surge_mps) else
+            (state.sog_mps if math.isfinite(state.sog_mps) else 0.0))
+        v = state.v_mps if math.isfinite(state.v_mps) else (
+            current.sway_mps if current is not None and math.isfinite(current.sway_mps) else 0.0)
+        cur_ok = current is not None and current.valid
+        cn = current.vn_mps if cur_ok else 0.0
+        ce = current.ve_mps if cur_ok else 0.0
+        sc = c.current_std_mps if cur_ok else c.current_unknown_std_mps
+
+        def f(x):
+            return x if math.isfinite(x) else 0.0
+        return EnsembleStart(
+            u=u + c.speed_std_mps * Z[:, 0], v=v + c.speed_std_mps * Z[:, 1],
+            p=f(state.p_radps) + c.roll_rate_std_degps * DEG * Z[:, 2],
+            r=f(state.r_radps) + c.yaw_rate_std_degps * DEG * Z[:, 3],
+            phi=f(state.phi_rad) + c.roll_std_deg * DEG * Z[:, 4],
+            psi=f(state.psi_rad) + c.heading_std_deg * DEG * Z[:, 5],
+            cn=cn + sc * Z[:, 6], ce=ce + sc * Z[:, 7])
+
+    def run(self, state, model, ident, current, schedules: list[OrderSchedule],
+            rudder_rate_radps: float) -> tuple[Spread, EnsembleRun] | None:
+        ep = self.params(ident, model)
+        if ep is None:
+            return None
+        t_nodes = self.nodes(model)
+        inp = input_track(state, schedules, t_nodes, self.pcfg, rudder_rate_radps)
+        run = integrate(ep, self.start(state, current, ep.n_members), inp, t_nodes,
+                        self.pcfg.roll_kinematics)
+        return spread(run, roll_bias(model, self.pcfg)), run
+
+    def calibrate(self, sp: Spread, j: int, t_off: np.ndarray, nominal_roll: tuple[float, float],
+                  start_roll_deg: float, probability: float | None = None) -> CorridorResult:
+        """Path j of ``sp`` at offsets ``t_off``: half-widths and the roll intervals."""
+        c = self.cfg
+        p = c.probability if probability is None else probability
+        a = np.interp(t_off, sp.t_s, sp.along_std_m[j])
+        x = np.interp(t_off, sp.t_s, sp.cross_std_m[j])
+        f = self.calib.factor_at(t_off, p)
+        k = ellipse_k(p)
+        hw_roll = interval_z(p) * self.calib.roll_factor(p)
+        known = not bool(sp.roll_diverged[j])
+        ivs = []
+        for nom, sd, floor in ((nominal_roll[0], sp.roll_port_std_deg[j], max(0.0, -start_roll_deg)),
+                               (nominal_roll[1], sp.roll_stbd_std_deg[j], max(0.0, start_roll_deg))):
+            hw = hw_roll * self.roll_sigma(float(sd), nom - floor)
+            lo, hi = max(floor, nom - hw), nom + hw
+            if not (math.isfinite(hi) and hi <= c.roll_unknown_deg):
+                known = False
+            ivs.append((lo, hi))
+        if not known:
+            ivs = [(math.nan, math.nan), (math.nan, math.nan)]
+        return CorridorResult(p, t_off, k * f * a, k * f * x, a, x, f, ivs[0], ivs[1], known)
+
+    def attach(self, pred, state, model, ident, current, rudder_rate_radps: float):
+        """The prediction with corridor fields (only for the identified model: the baselines'
+        uncertainty is not modelled, their corridor fields stay empty)."""
+        if not self.cfg.enabled or ident is None or pred.model in ("ctrv", "dr") \
+                or not pred.model_usable:
+            return pred
+        res = self.run(state, model, ident, current, [OrderSchedule.held()], rudder_rate_radps)
+        if res is None:
+            return pred
+        self._pubs.append(_Pub(state.t_s, state, self._ep, current))
+        while self._pubs and self._pubs[0].t_s < state.t_s - self.pcfg.horizon_s - 2 * self.cfg.calib_every_s:
+            self._pubs.popleft()
+        if state.t_s >= self._next_hind:
+            self._next_hind = state.t_s + self.cfg.calib_every_s
+            self.hindcast(state.t_s)
+        sp, _ = res
+        t_off = np.array([q[0] for q in pred.path])
+        apply(pred, self.calibrate(sp, 0, t_off, (pred.max_roll_port_deg, pred.max_roll_stbd_deg),
+                                   pred.roll_deg))
+        return pred
+
+    # -- calibration -----------------------------------------------------------------------
+    def hindcast(self, t_now: float) -> bool:
+        """Re-run the ensemble of the publication about one horizon ago (or the oldest one
+        kept) over the inputs the ship really had since, and score the track it really sailed
+        (module docstring). True when scored."""
+        H = self.pcfg.horizon_s
+        pubs = [p for p in self._pubs if p.t_s >= t_now - H - 1e-6]
+        hist = [s for s in self._hist if s.ok("north_m", "east_m")]
+        if not pubs or len(hist) < 3:
+            return False
+        pub = pubs[0]
+        span = t_now - pub.t_s
+        if span < self.cfg.calib_bucket_s:
+            return False
+        hs = [s for s in hist if s.t_s >= pub.t_s - 1e-6]
+        ts = np.array([s.t_s for s in hs])
+        if len(ts) < 3 or ts[0] > pub.t_s + 0.5 or np.max(np.diff(ts)) > 2.0:
+            return False                    # a hole in the track: nothing to score against
+        st0 = pub.state
+        nodes = self.nodes_for(pub.params, span)
+        tq = pub.t_s + nodes
+
+        def col(name, default=math.nan):
+            return np.interp(tq, ts, np.array([getattr(s, name) if math.isfinite(getattr(s, name)) else default
+                                               for s in hs]))
+        d = col("delta_rad", 0.0)
+        dsq = col("delta_sq_rad2")
+        if not np.all(np.isfinite(dsq)):
+            dsq = d * d
+        nn = col("n_abs_n_rpm2", 0.0)
+        inp = InputTrack(d[None], dsq[None], nn[None], st0.ok("n_abs_n_rpm2"))
+        run = integrate(pub.params, self.start(st0, pub.current, pub.params.n_members), inp, nodes,
+                        self.pcfg.roll_kinematics)
+        sp = spread(run)
+        n_true = col("north_m") - st0.north_m
+        e_true = col("east_m") - st0.east_m
+        dn = n_true - sp.nominal.north_m[0, 0]
+        de = e_true - sp.nominal.east_m[0, 0]
+        vn, ve = sp.nominal.vn_mps[0, 0], sp.nominal.ve_mps[0, 0]
+        spd = np.maximum(np.hypot(vn, ve), 1e-6)
+        a = (dn * vn + de * ve) / spd
+        c = (-dn * ve + de * vn) / spd
+        with np.errstate(all="ignore"):
+            d2 = (a / np.maximum(sp.along_std_m[0], 1e-3)) ** 2 + (c / np.maximum(sp.cross_std_m[0], 1e-3)) ** 2
+        self.calib.add(nodes, d2)
+        phi = np.degrees(col("phi_rad"))
+        if np.all(np.isfinite(phi)) and not sp.roll_diverged[0] and span >= 0.9 * H:
+            # max roll is judged on whole horizons only: a short window says little of it
+            nphi = np.degrees(sp.nominal.phi_rad[0, 0])
+            p0 = float(nphi[0])
+            for true_max, nom_max, sd, start in (
+                    (max(0.0, -phi.min()), max(0.0, -nphi.min()), sp.roll_port_std_deg[0], max(0.0, -p0)),
+                    (max(0.0, phi.max()), max(0.0, nphi.max()), sp.roll_stbd_std_deg[0], max(0.0, p0))):
+                self.calib.add_roll((true_max - nom_max) / self.roll_sigma(float(sd), nom_max - start))
+        self.n_hindcasts += 1
+        return True
+
+    def roll_sigma(self, ensemble_std_deg: float, heel_change_deg: float) -> float:
+        """1-sigma max-roll uncertainty before calibration (CorridorConfig)."""
+        c = self.cfg
+        return math.sqrt(ensemble_std_deg ** 2 + c.roll_std_floor_deg ** 2
+                         + (c.roll_model_rel * heel_change_deg) ** 2)
+
+    def nodes_for(self, ep: EnsembleParams, span_s: float) -> np.ndarray:
+        h = min(self.cfg.max_step_s, self.cfg.step_LU * ep.length_m / ep.u0_mps)
+        n = int(min(self.cfg.max_steps, max(2, math.ceil(span_s / h - 1e-9))))
+        return np.linspace(0.0, span_s, n + 1)
+
+
+def roll_bias(model, pcfg) -> float:
+    """The identified roll-sensor bias the published roll is corrected by (rad; 0 if none)."""
+    pb = getattr(model, "bias_roll_rad", 0.0) if pcfg.correct_roll_bias else 0.0
+    return pb if isinstance(pb, float) and math.isfinite(pb) else 0.0
+
+
+def apply(pred, res: CorridorResult) -> None:
+    """Put a corridor result on a Prediction (fields of companion.formats.predictions)."""
+    pred.corridor_p = res.probability
+    pred.along_hw_m = [float(x) for x in res.along_hw_m]
+    pred.cross_hw_m = [float(x) for x in res.cross_hw_m]
+    pred.corridor_inflation = float(res.inflation[-1])
+    pred.max_roll_port_iv_deg = res.roll_port_deg
+    pred.max_roll_stbd_iv_deg = res.roll_stbd_deg
+    if not res.roll_known:
+        pred.max_roll_port_deg = math.nan     # an unbounded roll guess is not published
+        pred.max_roll_stbd_deg = math.nan

@@ -1,0 +1,121 @@
+"""Uncertainty corridor and max-roll interval (companion.predict.corridor; docs/outputs.md),
+judged against the simulator's held-order truth: the true ship forked at the prediction's
+instant with the present orders held."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+
+import numpy as np
+import pytest
+
+from companion.eval.scoring import read_held, read_truth
+from companion.formats.predictions import Prediction
+from companion.predict.corridor import Calibrator, CorridorConfig
+from companion.predict.trust import null_zone
+from e2e_util import child_env, need
+from trust_sim import identified
+
+EPOCH = 1700000000.0
+
+
+def test_calibrator_factor_recovers_the_scale_of_gaussian_errors():
+    """Errors 3x the raw spread (2-D Gaussian): d^2 / 9 is chi2(2); the factor must be 3."""
+    cfg = CorridorConfig()
+    cal = Calibrator(cfg, 120.0)
+    rng = np.random.default_rng(0)
+    for _ in range(cfg.calib_window):
+        a, c = rng.standard_normal(2) * 3.0
+        cal.add(np.array([5.0, 115.0]), np.array([a * a + c * c] * 2))
+    f = cal.factors()
+    assert f[0] == pytest.approx(3.0, rel=0.15) and f[-1] == pytest.approx(3.0, rel=0.15)
+    assert np.all(f[1:-1] >= cfg.young_inflation)   # buckets without data: young, wide
+    assert cal.factors(0.5)[0] == pytest.approx(3.0, rel=0.2)
+
+
+def _inside(p: Prediction, i: int, dn: float, de: float) -> bool:
+    """(dn, de) = truth - prediction at path point i, in the ellipse of its half-widths (axes:
+    the predicted course there)."""
+    a0, a1 = p.ne_m[i - 1], p.ne_m[min(i + 1, len(p.ne_m) - 1)]
+    cr = math.atan2(a1[1] - a0[1], a1[0] - a0[0])
+    al = dn * math.cos(cr) + de * math.sin(cr)
+    cx = -dn * math.sin(cr) + de * math.cos(cr)
+    return (al / p.along_hw_m[i]) ** 2 + (cx / p.cross_hw_m[i]) ** 2 <= 1.0
+
+
+def test_held_order_end_points_fall_inside_the_95_percent_corridor():
+    idf = identified()
+    inside, widths = [], []
+    for inst in idf.instants:
+        p = inst.prediction
+        assert p.corridor_p == 0.95 and len(p.cross_hw_m) == len(p.path)
+        n, e, _, phi = inst.sim.fork().advance_held(1200)
+        dn = n[-1] - inst.state.north_m - p.ne_m[-1][0]
+        de = e[-1] - inst.state.east_m - p.ne_m[-1][1]
+        inside.append(_inside(p, len(p.path) - 1, dn, de))
+        widths.append(max(p.along_hw_m[-1], p.cross_hw_m[-1]))
+        # half-widths grow with the offset (uncertainty accumulates)
+        assert p.cross_hw_m[-1] > p.cross_hw_m[5] > 0.0
+    print(f"{sum(inside)}/{len(inside)} end points inside; median larger half-width {np.median(widths):.1f} m")
+    # 13 instants of one run (bench/calibration.py measures the share over whole suites): the
+    # misses are the first minute of 20 deg orders after 10 deg ones, where errors are largest
+    assert np.mean(inside) >= 0.8
+
+
+def test_null_zone_shows_the_heading_line_only_when_the_path_stays_near_it():
+    def pred(curve_m):
+        ts = np.arange(0.0, 122.0, 2.0)
+        ne = [(7.0 * t, curve_m * (t / 120.0) ** 2) for t in ts]
+        return Prediction(t=0.0, lat=10.0, lon=20.0, heading_deg=0.0, model="model", valid=True,
+                          path=[(t, 10.0, 20.0, 0.0, 0.0) for t in ts], max_roll_port_deg=0.0,
+                          max_roll_stbd_deg=0.0, ne_m=ne)
+    straight = pred(5.0)
+    assert null_zone(straight, 0.1 * 175.0) and straight.null_zone
+    assert max(abs(e) for _, e in straight.ne_m) < 1e-9 and straight.ne_m[-1][0] == pytest.approx(840.0)
+    turning = pred(60.0)
+    assert not null_zone(turning, 0.1 * 175.0) and not turning.null_zone
+    assert turning.ne_m[-1][1] == pytest.approx(60.0)
+
+
+@pytest.mark.timeout(120)
+def test_zigzag_max_roll_interval_contains_the_truth_or_is_not_published(tmp_path):
+    """The early over-confident roll (a young model predicting 31-33 deg at t = 49 s of a 20 deg
+    zig-zag, truth < 5 deg) must be a wide interval holding the truth or not be published;
+    continued to 120 s so that published intervals are checked too."""
+    env = child_env(tmp_path)
+    log, held, truth, pred = (tmp_path / n for n in ("l.nmea", "held.csv", "truth.csv", "p.jsonl"))
+    subprocess.run([need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "120", "--fast",
+                    "--nmea-log", log, "--held-truth-csv", held, "--held-truth-every", "2",
+                    "--held-truth-horizon", "125", "--truth-csv", truth],
+                   check=True, env=env, capture_output=True, timeout=100)
+    subprocess.run([need("companion"), "replay", str(log), "--predictions", str(pred), "--quiet"],
+                   check=True, env=env, capture_output=True, timeout=100)
+    forks = read_held(held)
+    tr = read_truth(truth)
+    ft = np.array(sorted(forks))
+    n_model = n_pub = 0
+    for line in pred.read_text().splitlines():
+        d = json.loads(line)
+        if d["model"] in ("ctrv", "dr") or not d["valid"]:
+            continue
+        n_model += 1
+        t = d["t"] - EPOCH
+        tf = float(ft[np.searchsorted(ft, t + 1e-6) - 1])
+        k0, k1 = int(round(tf / 0.1)), int(round(t / 0.1))
+        if len({(tr[k].delta_c_rad, tr[k].n_c_rpm) for k in range(k0, k1 + 1)}) != 1:
+            continue                          # the helm moved between the fork and the prediction
+        hp = forks[tf]
+        sel = (hp[:, 0] >= t - tf) & (hp[:, 0] <= t - tf + d["horizon_s"] + 1e-6)
+        phi = np.degrees(hp[sel, 3])
+        true_port, true_stbd = max(0.0, -phi.min()), max(0.0, phi.max())
+        for key, true in (("max_roll_port", true_port), ("max_roll_stbd", true_stbd)):
+            lo, hi = d[key + "_iv_deg"]
+            if lo is None:
+                assert d[key + "_deg"] is None    # no interval, no max roll published
+                continue
+            n_pub += 1
+            assert lo - 0.05 <= true <= hi + 0.05, (t, key, lo, hi, true)
+    print(f"{n_model} model predictions, {n_pub} max-roll intervals published and checked")
+    assert n_model > 50 and n_pub > 20
