@@ -616,6 +616,7 @@ class Corridor:
         self._pubs: deque = deque()        # recent publications
         self._next_hind = -math.inf
         self.n_hindcasts = 0
+        self.last: CorridorResult | None = None   # of the last published prediction (benches)
 
     def observe(self, state) -> None:
         h = self._hist
@@ -726,8 +727,8 @@ class Corridor:
             self.hindcast(state.t_s)
         sp, _ = res
         t_off = np.array([q[0] for q in pred.path])
-        apply(pred, self.calibrate(sp, 0, t_off, (pred.max_roll_port_deg, pred.max_roll_stbd_deg),
-                                   pred.roll_deg))
+        self.last = self.calibrate(sp, 0, t_off, (pred.max_roll_port_deg, pred.max_roll_stbd_deg), pred.roll_deg)
+        apply(pred, self.last)
         return pred
 
     # -- calibration -----------------------------------------------------------------------
