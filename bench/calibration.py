@@ -30,6 +30,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from accuracy import SCENARIOS  # noqa: E402
+from companion.core.scale import ShipScale  # noqa: E402
 from companion.filter.current import CurrentEstimator  # noqa: E402
 from companion.formats.truth import to_ship_state  # noqa: E402
 from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
@@ -66,7 +67,7 @@ def run(name: str, every_s: float, duration_lu: float) -> dict:
     LU = L / U0
     h = sim.h
     ident = Identifier(IdentConfig(length_m=L, u0_mps=U0))
-    cur = CurrentEstimator()
+    cur = CurrentEstimator(scale=ShipScale(L, U0))
     pcfg = PredictConfig(rudder_limit_deg=lim)
     pred = Predictor(pcfg)
     stage = TrustStage(CorridorConfig(), pcfg, L)
