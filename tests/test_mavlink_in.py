@@ -80,7 +80,7 @@ def test_servo_map_defaults():
     d = MavlinkDecoder()
     so = M.MAVLink_servo_output_raw_message(0, 0, 1900, 0, 1875, 0, 0, 0, 0, 0)
     ms = by_kind(d.decode(roundtrip(so), 1.0))
-    assert ms[(Kind.RUDDER, 0)].value == pytest.approx(16 * DEG)
+    assert ms[(Kind.RUDDER_ORDER, 0)].value == pytest.approx(16 * DEG)  # a servo output is an order
     assert ms[(Kind.SHAFT_RPM, 0)].value == pytest.approx(120.0)
 
 
@@ -138,5 +138,7 @@ def test_rover_emulator_stream_against_truth():
         assert abs((st.psi_rad - tr.psi_rad + math.pi) % (2 * math.pi) - math.pi) < 0.05 * DEG
         assert abs(st.r_radps - tr.r_radps) < 0.02 * DEG
         assert abs(st.north_m - tr.north_m) < 1.0
-        # SERVO_OUTPUT_RAW carries the order through the 1000-2000 us map (1 us = 0.04 deg)
-        assert abs(st.delta_rad - max(-20 * DEG, min(20 * DEG, tr.delta_c_rad))) < 0.1 * DEG
+        # SERVO_OUTPUT_RAW carries the order through the 1000-2000 us map (1 us = 0.04 deg) ...
+        assert abs(st.delta_order_rad - max(-20 * DEG, min(20 * DEG, tr.delta_c_rad))) < 0.1 * DEG
+        # ... and the pre-filter's steering-gear model gives the rudder angle the ship has
+        assert abs(st.delta_rad - tr.delta_rad) < 0.5 * DEG

@@ -109,7 +109,7 @@ def test_servo_map_rudder_and_skid_steering():
     dec = MavlinkDecoder()
     assert dec.steering_mode == "rudder"
     out = _decode(dec, _servo_msg(mav, 2000, 1750))
-    assert [(m.kind, m.index) for m in out] == [(Kind.RUDDER, 0), (Kind.SHAFT_RPM, 0)]
+    assert [(m.kind, m.index) for m in out] == [(Kind.RUDDER_ORDER, 0), (Kind.SHAFT_RPM, 0)]
     assert out[0].value == pytest.approx(20.0 * DEG) and out[1].value == pytest.approx(80.0)
     # the autopilot says SERVO1 = ThrottleLeft (73), SERVO3 = ThrottleRight (74): skid steer
     for name, v in (("SERVO1_FUNCTION", 73), ("SERVO3_FUNCTION", 74), ("SERVO2_FUNCTION", 0)):

@@ -66,6 +66,10 @@ SCALED: ScaledTable = {
     "vel_valid_std_mps": (0.5 / _U00, 1, 0),
     # course over ground is noise below this speed (U0)
     "cog_min_speed_mps": (0.2 / _U00, 1, 0),
+    # steering gear, for a rudder known only by its order: rate limit (rad / T) and servo
+    # time constant (T); the containership's 5 deg/s and 1 s (docs/containership.md 1.2)
+    "rudder_gear_rate_radps": (5.0 * DEG * _T0, 0, 1),
+    "rudder_gear_tc_s": (1.0 / _T0, 0, -1),
 }
 
 
@@ -116,6 +120,12 @@ class PreFilterConfig:
     rate_valid_std_radps: float | None = None  # containership 0.5 deg/s
     vel_valid_std_mps: float | None = None     # velocity from positions only; containership 0.5
     cog_min_speed_mps: float | None = None     # COG valid above this SOG; containership 0.2
+    # No rudder angle sensor but a rudder order (an autopilot's steering servo output, ROR):
+    # the rudder angle is the order through a steering-gear model (first-order servo inside a
+    # rate limit); false = no rudder angle at all then
+    rudder_from_order: bool = True
+    rudder_gear_rate_radps: float | None = None  # containership 5 deg/s
+    rudder_gear_tc_s: float | None = None        # containership 1 s
     # plausibility limits (reject beyond): sensor ranges
     max_yaw_rate_radps: float = 6.0
     max_roll_rate_radps: float = 3.0
@@ -382,6 +392,8 @@ class PreFilter:
         self.v = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob, adapt_updates=n)
         self.pos = _CV2D(c)
         self.held: dict[tuple[str, int], tuple[float, tuple[float, ...]]] = {}
+        self._gear: dict[int, tuple[float, float]] = {}    # rudder index -> (t, angle) from the order
+        self.rudder_source = "none"
         self.sources.reset()
 
     # -- input -------------------------------------------------------------------------------
@@ -535,6 +547,8 @@ class PreFilter:
         self.health.bad("out_of_range:" + m.kind, m.t_s, m)
 
     def _hold(self, m: Measurement, key: tuple[str, int]) -> None:
+        if key[0] == Kind.RUDDER_ORDER and key[1] in self._gear and key in self.held:
+            self._gear_step(key[1], self.held[key][1][0], m.t_s)  # the old order up to now
         if self.sources.offer(key, m.kind, m.source, m.t_s):
             self.held[key] = (m.t_s, m.values)
             self._count(self.accepted, m.kind)
@@ -629,6 +643,16 @@ class PreFilter:
             f["delta_order_rad"] = sum(v[1][0] for _, v in orders)
             if all(g - v[0] <= st["rudder_order"] for _, v in orders):
                 valid.add("delta_order_rad")
+        if "delta_rad" not in valid and "delta_order_rad" in valid and c.rudder_from_order:
+            ds = tuple(self._gear_step(i, v[1][0], g) for i, v in orders)
+            f["rudders_rad"] = ds
+            f["delta_rad"] = sum(ds)
+            f["delta_sq_rad2"] = sum(d * d for d in ds)
+            valid.update(("delta_rad", "delta_sq_rad2"))
+            self.rudder_source = "order"
+        else:
+            self._gear.clear()
+            self.rudder_source = "sensor" if "delta_rad" in valid else "none"
         sh = sorted((k[1], v) for k, v in self.held.items() if k[0] == Kind.SHAFT_RPM)
         if sh:
             ns = tuple(v[1][0] for _, v in sh)
@@ -653,6 +677,25 @@ class PreFilter:
             self.missing[name] = self.missing.get(name, 0) + 1
         return ShipState(t_s=g, valid=frozenset(valid), **f)
 
+    def _gear_step(self, i: int, order: float, g: float) -> float:
+        """Rudder ``i`` at grid instant ``g`` from its order: the steering gear as the
+        containership's (docs/containership.md 1.2), a first-order servo of time constant
+        ``rudder_gear_tc_s`` inside the rate limit ``rudder_gear_rate_radps``, integrated
+        exactly over the step (stable for any step)."""
+        c = self.cfg
+        prev = self._gear.get(i)
+        if prev is not None and g == prev[0]:
+            return prev[1]
+        if prev is None or not 0.0 < g - prev[0] <= c.reinit_after_s:
+            d = order
+        else:
+            dt = g - prev[0]
+            step = (order - prev[1]) * (1.0 - math.exp(-dt / c.rudder_gear_tc_s))
+            lim = c.rudder_gear_rate_radps * dt
+            d = prev[1] + max(-lim, min(lim, step))
+        self._gear[i] = (g, d)
+        return d
+
     # -- status ------------------------------------------------------------------------------
     def status(self) -> dict:
         return {
@@ -664,6 +707,7 @@ class PreFilter:
             "missing": dict(sorted(self.missing.items())),
             "events": self.health.snapshot(),
             "sources": self.sources.status(),
+            "rudder": self.rudder_source,   # "sensor", "order" (steering-gear model) or "none"
         }
 
 

@@ -2,7 +2,7 @@
 
 Sans-I/O: ``MavlinkDecoder(cfg).decode(msg, t_rx_s)`` takes one pymavlink message object
 and its receive time. Decoded: HEARTBEAT (which vehicle), ATTITUDE, GLOBAL_POSITION_INT,
-GPS_RAW_INT, VFR_HUD, SERVO_OUTPUT_RAW (steering PWM -> rudder, throttle PWM -> shaft rpm
+GPS_RAW_INT, VFR_HUD, SERVO_OUTPUT_RAW (steering PWM -> rudder order, throttle PWM -> shaft rpm
 through :class:`ServoMap`; ThrottleLeft / ThrottleRight -> two shaft speeds on a skid-steer
 boat), PARAM_VALUE (SERVOn_FUNCTION: how the boat steers), RPM, ESC_TELEMETRY_1_TO_4. Our own companion's messages
 (compid 191) and other systems' are ignored and counted. Never raises.
@@ -34,8 +34,10 @@ class ServoMap:
     docs/protocols.md sec. 4.1). ArduPilot normalises (pwm - trim) / 500 to [-1, 1].
 
     ``steering``:
-    - ``"rudder"``: SERVO1 GroundSteering (function 26) -> rudder angle, above trim = stbd,
-      ``rudder_max_deg`` at PWM max; SERVO3 Throttle (70) -> one shaft speed.
+    - ``"rudder"``: SERVO1 GroundSteering (function 26) -> rudder order, above trim = stbd,
+      ``rudder_max_deg`` at PWM max (the pre-filter turns it into a rudder angle through a
+      steering-gear model when no rudder angle sensor is seen); SERVO3 Throttle (70) -> one
+      shaft speed.
     - ``"skid"``: a rudderless boat steered by differential thrust, ArduPilot's ThrottleLeft /
       ThrottleRight (functions 73 / 74 on ``left_channel`` / ``right_channel``, SERVO1 / SERVO3
       by default): two reversible shaft speeds, port = shaft 0, stbd = shaft 1, +-``rpm_max``
@@ -89,7 +91,7 @@ class MavlinkConfig:
     vehicle_sysid: int | None = None    # None: the first vehicle heartbeat's sysid
     ignore_compids: tuple[int, ...] = (COMPANION_COMPID,)
     servo: ServoMap = field(default_factory=ServoMap)
-    use_servo_rudder: bool = True       # steering PWM as rudder when no rudder sensor
+    use_servo_rudder: bool = True       # steering PWM as the rudder order
     use_servo_rpm: bool = True
     rpm_shaft_index: tuple[int, ...] = (0,)   # RPM.rpm1 -> shaft 0 (add 1 for rpm2)
     esc_shaft_index: tuple[int, ...] = (0,)   # ESC 0 -> shaft 0
@@ -225,7 +227,8 @@ class MavlinkDecoder:
         if self.cfg.use_servo_rudder:
             pwm = getattr(msg, f"servo{sm.steering_channel}_raw", 0)
             if pwm:
-                out.append(Measurement(t, Kind.RUDDER, (sm.rudder_rad(pwm),), src, 0))
+                # a servo output is the order sent to the steering gear, not the rudder's angle
+                out.append(Measurement(t, Kind.RUDDER_ORDER, (sm.rudder_rad(pwm),), src, 0))
         if self.cfg.use_servo_rpm:
             pwm = getattr(msg, f"servo{sm.throttle_channel}_raw", 0)
             if pwm:
