@@ -185,7 +185,7 @@ def test_mavlink_only_sitl_zigzag_identifies_with_the_observer():
 
 @pytest.mark.xfail(strict=False, reason=(
     "measured: the first identified model, published from 41 s (1.6 L/U0), predicts max roll "
-    "up to 18.7 deg for about 10 s while the ship never heels beyond 5.5 deg; a physical-bounds "
+    "up to 17 deg for about 10 s while the ship never heels beyond 5.5 deg; a physical-bounds "
     "guard on a young model belongs to the identification (companion/ident)"))
 def test_mavlink_only_sitl_never_publishes_twice_the_largest_roll():
     r = run()
