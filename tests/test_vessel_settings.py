@@ -144,3 +144,44 @@ def test_vessel_identity_tells_vessels_apart():
     assert vessel_identity(skid) != ident
     odd = dataclasses.replace(base, ship=ShipConfig(name="../my boat"))
     assert "/" not in vessel_identity(odd) and " " not in vessel_identity(odd)
+
+
+def test_small_craft_over_mavlink_is_not_gated_out():
+    """The Otter USV (2 m, 1.5 m/s: L/U0 = 1.3 s) steered by differential thrust in a 20/20
+    zig-zag, its truth through the bridge's Rover MAVLink emulation (skid steer): with its own
+    [ship] no heading, rate or position is rejected; with the containership's [ship] the same
+    stream is gated (the motorboat's "lost: heading" of the issue's SITL run)."""
+    from sim_bridge.io.rover_mavlink import RoverConfig, RoverEmulator
+    from sim_bridge.ships.registry import get_ship
+
+    sp = get_ship("otter")
+    truth = Simulator(SimConfig(ship="otter"), get_scenario("zigzag20", sp.time_s)).run(30 * sp.time_s)
+
+    def run(length_m, u0_mps):
+        cfg = Config()
+        cfg.ship = ShipConfig(name="otter", length_m=length_m, u0_mps=u0_mps)
+        cfg.links.clock = "source"
+        # the emulation does not answer PARAM_REQUEST_READ: say how the boat steers
+        cfg.mavlink_in.servo = ServoMap(steering="skid")
+        pipe = Pipeline(cfg)
+        emu = RoverEmulator(RoverConfig(default_rate_hz=10.0, skid_steer=True,
+                                        steer_full_deg=sp.rudder_limit_deg, rpm_full=sp.n_max_rpm))
+        parser = make_mav(255, 190)
+        events = []
+        for s in truth:
+            for pkt in emu.step(s.t_s, s):
+                for msg in parser.parse_buffer(pkt) or []:
+                    events += pipe.feed_mavlink(msg, s.t_s)
+        states = [e.payload for e in events if e.kind == "state"]
+        return pipe, states, [e for e in events if e.kind == "status" and "lost" in e.payload[0]]
+
+    pipe, states, lost = run(sp.length_m, sp.u0_mps)
+    assert len(states) > 150 and not lost
+    assert pipe.prefilter.rejected == {}
+    assert all(s.ok("psi_rad", "r_radps", "lat_deg", "vn_mps") for s in states[10:])
+    assert pipe.status()["sway"] == "observer"
+    # differential thrust: two shaft speeds (port, stbd), no rudder
+    assert all(len(s.shafts_rpm) == 2 and not s.ok("delta_rad") for s in states[10:])
+    assert any(abs(s.shafts_rpm[0] - s.shafts_rpm[1]) > 100.0 for s in states)
+    big, _, _ = run(175.0, 7.0)
+    assert sum(big.prefilter.rejected.values()) > 20

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from companion.app.configload import ConfigError, from_dict
+from companion.core.scale import ShipScale
 from companion.filter.current import CurrentConfig
 from companion.filter.observer import ObserverConfig
 from companion.filter.prefilter import PreFilterConfig
@@ -140,23 +141,43 @@ def _toml_value(v) -> str:
 
 
 def example_toml() -> str:
-    """A TOML file holding every setting at its default, each section with its docstring."""
+    """A TOML file holding every setting at its default, each section with its docstring.
+    Settings derived from ``[ship]`` (docs/design.md sec. 3b) are shown commented out, with
+    the value they take for the default ship; nested tables (``[mavlink_in.servo]``) follow
+    their section."""
     cfg = Config()
+    scale = ShipScale(cfg.ship.length_m, cfg.ship.u0_mps)
     out = ["# companion configuration. Every value shown is the default; delete what you don't change.",
+           "# Lines commented out with '(from [ship])' are derived from [ship] length_m and u0_mps",
+           "# (docs/design.md sec. 3b); a value set here overrides the rule.",
            "# Load with: companion run --config THIS_FILE.toml", ""]
-    for f in dataclasses.fields(cfg):
-        sec = getattr(cfg, f.name)
+
+    def section(name: str, sec) -> None:
         doc = (type(sec).__doc__ or "").strip().splitlines()
-        out.append(f"[{f.name}]")
+        out.append(f"[{name}]")
         if doc and not doc[0].startswith(type(sec).__name__ + "("):
             out.append(f"# {doc[0]}")
+        derived = sec.resolved(scale) if hasattr(sec, "resolved") else sec
+        nested = []
         for sf in dataclasses.fields(sec):
             v = getattr(sec, sf.name)
-            if dataclasses.is_dataclass(v) or v is None:
+            if dataclasses.is_dataclass(v):
+                nested.append((f"{name}.{sf.name}", v))
+                continue
+            if v is None:
+                d = getattr(derived, sf.name)
+                if d is not None:
+                    shown = f"{d:.6g}" if isinstance(d, float) else _toml_value(d)
+                    out.append(f"# {sf.name} = {shown}   # (from [ship])")
                 continue
             try:
                 out.append(f"{sf.name} = {_toml_value(v)}")
             except TypeError:
                 continue
         out.append("")
+        for sub_name, sub in nested:
+            section(sub_name, sub)
+
+    for f in dataclasses.fields(cfg):
+        section(f.name, getattr(cfg, f.name))
     return "\n".join(out)

@@ -30,8 +30,10 @@ SERVO_FUNCTION_PARAMS = tuple(f"SERVO{n}_FUNCTION" for n in range(1, 5))
 
 @dataclass
 class ServoMap:
-    """Linear PWM -> actuator map (ArduPilot Rover: MIN 1000 / TRIM 1500 / MAX 2000;
-    docs/protocols.md sec. 4.1). ArduPilot normalises (pwm - trim) / 500 to [-1, 1].
+    """Servo PWM -> rudder order / shaft speeds; must match the vessel (rudder_max_deg at PWM max).
+
+    Linear (ArduPilot Rover: MIN 1000 / TRIM 1500 / MAX 2000; docs/protocols.md sec. 4.1);
+    ArduPilot normalises (pwm - trim) / 500 to [-1, 1].
 
     ``steering``:
     - ``"rudder"``: SERVO1 GroundSteering (function 26) -> rudder order, above trim = stbd,
