@@ -30,7 +30,7 @@ import math
 import sys
 import time
 from collections import deque
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -190,10 +190,22 @@ def _med(rs, kind, i, sel=lambda r: True):
     return float(np.median(v)) if v else math.nan
 
 
+def goals(r) -> dict[str, bool]:
+    """The fleet goals per row (docs/simulator.md "Fleet bench")."""
+    rs, L = r["recs"], r["L"]
+    turn = [x for x in rs if x["dpsi"] > 10.0]
+    mt, ct = _med(turn, "model", 2), _med(turn, "ctrv", 2)
+    return {"P": bool(rs) and float(np.mean([x["pub"] for x in rs])) >= 0.8,
+            "T": bool(turn) and math.isfinite(mt) and mt <= ct / 3.0,
+            "L": bool(rs) and _med(rs, "model", 2) <= 0.1 * L,
+            "R": r["max_roll_pub"] <= 2.0 * r["max_roll_true"] + 0.5,
+            "A": not r["died"]}
+
+
 def format_table(rows) -> str:
     hdr = (f"{'ship':20s} {'manoeuvre':15s} {'suite':12s} {'n':>4s} {'pub':>5s} | "
            + " | ".join(f"{k:>5s} {'.25H':>7s} {'.5H':>7s} {'1H':>7s} {'1H/L':>6s}" for k in PREDICTORS)
-           + f" | {'turn>10':>7s} {'m/c':>5s} | {'roll':>9s}")
+           + f" | {'turn>10':>7s} {'m/c':>5s} | {'roll':>9s} {'goals':>5s}")
     out = [hdr, "-" * len(hdr)]
     for r in rows:
         if r.get("skipped"):
@@ -209,15 +221,21 @@ def format_table(rows) -> str:
         turn = lambda x: x["dpsi"] > 10.0  # noqa: E731
         mt, ct = _med(rs, "model", 2, turn), _med(rs, "ctrv", 2, turn)
         nturn = sum(1 for x in rs if turn(x))
+        g = goals(r)
         out.append(f"{r['ship']:20s} {r['manoeuvre']:15s} {r['suite']:12s} {len(rs):4d} {pub:5.2f} | "
                    + " | ".join(cells) + f" | {nturn:7d} {mt / ct if ct else math.nan:5.2f} | "
-                   f"{r['max_roll_pub']:4.1f}/{r['max_roll_true']:4.1f}"
+                   f"{r['max_roll_pub']:4.1f}/{r['max_roll_true']:4.1f} "
+                   + "".join(k if ok else "-" for k, ok in g.items())
                    + (f"  COMPANION DIED: {r['died']}" if r["died"] else "")
                    + (f"  forced model diverged {r['model_failed']}x" if r["model_failed"] else ""))
     out.append("columns: n scored instants; pub = share with the identified model published; per predictor the "
                "median end-point error (m) at 0.25, 0.5, 1 x horizon (4.8 L/U0) and at 1 x in L; turn>10 = "
                "instants whose held path turns > 10 deg, m/c = model/ctrv median 1H error on them; roll = largest "
-               "published max roll / largest true roll (deg)")
+               "published max roll / largest true roll (deg); goals met (letter) or not (-): P published >= 80 %, "
+               "T m/c <= 1/3, L model 1H <= 0.1 L, R published max roll <= 2 x true + 0.5 deg, A alive (no exception)")
+    done = [r for r in rows if not r.get("skipped")]
+    for k in "PTLRA":
+        out.append(f"goal {k}: {sum(goals(r)[k] for r in done)}/{len(done)} rows")
     return "\n".join(out)
 
 
@@ -261,7 +279,13 @@ def main(argv=None) -> int:
     jobs = [(s, m, u, a.froude_sensors) for s in a.ships for m in a.manoeuvres for u in a.suites]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as ex:
-        rows = list(ex.map(_job, jobs))
+        futs = [ex.submit(_job, j) for j in jobs]
+        for i, f in enumerate(as_completed(futs), 1):
+            r = f.result()
+            print(f"\r{i}/{len(jobs)} rows ({r['ship']} {r['manoeuvre']} {r['suite']}), "
+                  f"{time.perf_counter() - t0:.0f} s", end="", file=sys.stderr, flush=True)
+        rows = [f.result() for f in futs]
+        print(file=sys.stderr)
     errors = [r for r in rows if "error" in r]
     rows = [r for r in rows if "error" not in r]
     print(format_table(rows))
