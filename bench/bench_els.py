@@ -1,9 +1,12 @@
 """Full identifier updates per second (3 ELS MISO nc=5 + nonlinear surge) on one core, and
-padasip FilterRLS per-update time on a regressor of the same size (docs/design.md sec. 5). Prints figures."""
+padasip FilterRLS per-update time on a regressor of the same size (docs/design.md sec. 5).
+Prints figures; ``bench/budget.py`` calls the functions.
+"""
 
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -14,34 +17,51 @@ from sim_bridge.sim.manoeuvres import thesis_excitation
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 
-def main() -> None:
+class MisoTiming(NamedTuple):
+    n_regressors: int
+    ours_us: float       # one MisoEstimator.update
+    padasip_us: float    # one padasip FilterRLS.adapt on a regressor of the same size
+
+
+def identifier_updates_per_s(duration_s: float = 600.0, clock=time.perf_counter) -> float:
+    """Identifier.update calls per second on the thesis excitation (nonlinear ship, 5 Hz)."""
     sim = Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20, step_s=0.2), thesis_excitation())
-    states = [to_ship_state(s) for s in sim.run(600.0)]
+    states = [to_ship_state(s) for s in sim.run(duration_s)]
     ident = Identifier(IdentConfig(surge="nonlinear"))
-    t0 = time.perf_counter()
+    t0 = clock()
     for s in states:
         ident.update(s)
-    dt = time.perf_counter() - t0
-    print(f"Identifier.update (3 ELS nc=5 + surge): {len(states) / dt:,.0f} updates/s "
-          f"({1e6 * dt / len(states):.1f} us/update; goal >= 5,000/s)")
+    return len(states) / (clock() - t0)
 
-    n = 11                      # one sway-roll-yaw MISO: 6 base + 5 noise terms
+
+def miso_vs_padasip(n_updates: int = 20000, clock=time.perf_counter) -> MisoTiming:
+    """One sway-roll-yaw MISO (6 base + 5 noise terms) against padasip's RLS, same data."""
+    import padasip as pa
+
+    n = 11
     rng = np.random.default_rng(0)
-    X = rng.normal(size=(20000, n))
+    X = rng.normal(size=(n_updates, n))
     Y = X @ rng.normal(size=n)
     est = MisoEstimator(n - 5, ElsConfig(nc=5))
-    t0 = time.perf_counter()
+    t0 = clock()
     for x, y in zip(X, Y):
         est.update(x[: n - 5], y)
-    ours = (time.perf_counter() - t0) / len(X)
-    import padasip as pa
+    ours = (clock() - t0) / n_updates
     f = pa.filters.FilterRLS(n=n, mu=0.99, w="zeros")
-    t0 = time.perf_counter()
+    t0 = clock()
     for x, y in zip(X, Y):
         f.adapt(y, x)
-    pad = (time.perf_counter() - t0) / len(X)
-    print(f"one MisoEstimator update (n = {n}): {1e6 * ours:.1f} us; padasip FilterRLS.adapt: "
-          f"{1e6 * pad:.1f} us; ratio ours/padasip = {ours / pad:.2f}")
+    pad = (clock() - t0) / n_updates
+    return MisoTiming(n, 1e6 * ours, 1e6 * pad)
+
+
+def main() -> None:
+    rate = identifier_updates_per_s()
+    print(f"Identifier.update (3 ELS nc=5 + surge): {rate:,.0f} updates/s "
+          f"({1e6 / rate:.1f} us/update; goal >= 20,000/s)")
+    m = miso_vs_padasip()
+    print(f"one MisoEstimator update (n = {m.n_regressors}): {m.ours_us:.1f} us; padasip FilterRLS.adapt: "
+          f"{m.padasip_us:.1f} us; ratio ours/padasip = {m.ours_us / m.padasip_us:.2f}")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Ingest bench: NMEA sentences/s parsed and pre-filtered on one core (goal >= 20,000/s),
+"""Ingest bench: NMEA sentences/s parsed and pre-filtered on one core (goal >= 50,000/s),
 and memory over a one-hour replay (should stay flat). Prints figures; asserts nothing.
 
 Stream: the bridge's simulated sensors on the 20/20 zig-zag rendered as NMEA (what a ship's
@@ -42,17 +42,10 @@ def lines_for(duration_s: float):
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--hours", type=float, default=1.0, help="replay length for the memory figure")
-    a = ap.parse_args()
-    logging.disable(logging.WARNING)
-    block_s = 600.0
-    lines = lines_for(block_s)
-    print(f"stream: {len(lines)} sentences per {block_s:.0f} s ({len(lines) / block_s:.0f}/s of ship time)")
-    # throughput: parse + add + poll every 0.1 s, as the live loop does
+def parse_prefilter_rate(lines, clock=time.perf_counter) -> tuple[float, int, float]:
+    """Parse + add + poll every 0.1 s, as the live loop does: (sentences/s, states out, wall s)."""
     par, pf = NmeaParser(), PreFilter()
-    t0 = time.perf_counter()
+    t0 = clock()
     n_states = 0
     next_poll = 0.0
     for t, line in lines:
@@ -61,9 +54,21 @@ def main() -> None:
         if t >= next_poll:
             n_states += len(pf.poll(t))
             next_poll = t + 0.1
-    dt = time.perf_counter() - t0
-    print(f"parse + pre-filter: {len(lines) / dt:,.0f} sentences/s on one core "
-          f"({n_states} states, {dt:.2f} s)  goal >= 20,000/s")
+    dt = clock() - t0
+    return len(lines) / dt, n_states, dt
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hours", type=float, default=1.0, help="replay length for the memory figure")
+    a = ap.parse_args()
+    logging.disable(logging.WARNING)
+    block_s = 600.0
+    lines = lines_for(block_s)
+    print(f"stream: {len(lines)} sentences per {block_s:.0f} s ({len(lines) / block_s:.0f}/s of ship time)")
+    rate, n_states, dt = parse_prefilter_rate(lines)
+    print(f"parse + pre-filter: {rate:,.0f} sentences/s on one core "
+          f"({n_states} states, {dt:.2f} s)  goal >= 50,000/s")
     t0 = time.perf_counter()
     p2 = NmeaParser()
     for t, line in lines:

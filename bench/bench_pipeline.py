@@ -27,6 +27,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -135,40 +136,59 @@ def type_counts() -> dict[str, int]:
     return c
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--hours", type=float, default=6.0, help="simulated hours (default 6)")
-    ap.add_argument("--scenario", default="zigzag20", help="sim-bridge scenario (default zigzag20, repeats)")
-    ap.add_argument("--tlog", action="store_true", help="also write the companion's tlog (in + out)")
-    ap.add_argument("--rate-hz", type=float, default=10.0, help="MAVLink rates requested (default 10)")
-    ap.add_argument("--growth", action="store_true",
-                    help="name the containers inside the pipeline that grew between the first simulated "
-                         "sixth and the end, and the object types that multiplied")
-    a = ap.parse_args(argv)
-    if not a.hours > 0:
-        ap.error("--hours must be > 0")
-    logging.disable(logging.WARNING)  # 'late' reports etc.: the figures are the point here
+@dataclass
+class PipelineRun:
+    """Figures of one :func:`run`."""
 
-    cfg = Config()
+    hours: float
+    scenario: str
+    sim_step_s: float
+    rate_hz: float
+    tlog: bool
+    n_nmea: int
+    n_mav: int
+    n_states: int
+    n_pred: int
+    pred_bytes: int
+    wall_s: float
+    pipe_s: float                   # the companion's share (pipeline + sinks + recorder)
+    lat_pred: object                # numpy arrays of per-call latencies (s)
+    lat_state: object
+    rss0_mb: float
+    rss1_mb: float
+    rss0_trim_mb: float
+    rss1_trim_mb: float
+    rss_hourly: list = field(default_factory=list)
+    growth: list = field(default_factory=list)
+
+    @property
+    def pipeline_x_realtime(self) -> float:
+        return self.hours * 3600.0 / self.pipe_s
+
+
+def run(hours: float, scenario: str = "zigzag20", tlog_path: Path | None = None, rate_hz: float = 10.0,
+        growth: bool = False, cfg: Config | None = None) -> PipelineRun:
+    """``hours`` simulated through bridge -> pipeline -> sinks (and a tlog at ``tlog_path``)."""
+    cfg = cfg or Config()
     tmp = tempfile.TemporaryDirectory(prefix="bench_pipeline_")
     out_dir = Path(tmp.name)
     cfg.outputs.predictions = str(out_dir / "predictions.jsonl")
-    sim = Simulator(SimConfig(rudder_limit_deg=20.0), get_scenario(a.scenario))
+    sim = Simulator(SimConfig(rudder_limit_deg=20.0), get_scenario(scenario))
     rover = RoverEmulator(RoverConfig(start_epoch_s=EPOCH))
     bridge = Bridge(sim, SensorSuite(), NmeaRenderer(), rover, Faults(), start_epoch_s=EPOCH)
     pipe = Pipeline(cfg, None)
     sinks = Sinks(cfg.outputs, sysid=1)
-    recorder = Recorder(out_dir / "companion.tlog" if a.tlog else None, sysid=1)
+    recorder = Recorder(tlog_path, sysid=1)
     rx = make_mav(255, 190)  # the companion link's decoder
     gcs = make_mav(1, 191)
     # the companion's rate requests, as companion.app.live sends them once the vehicle is seen
     for name in REQUESTED:
         msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
         req = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
-                                                   1e6 / a.rate_hz, 0, 0, 0, 0, 0).pack(gcs)
+                                                   1e6 / rate_hz, 0, 0, 0, 0, 0).pack(gcs)
         bridge.feed_mavlink(req)
 
-    t_end = a.hours * 3600.0
+    t_end = hours * 3600.0
     # latencies in arrays allocated up front: growing lists here would be the bench's own
     # memory growth (130,000 floats in 6 h), not the companion's
     n_state_max = int(t_end * cfg.prefilter.rate_hz * 1.2) + 1000
@@ -180,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     snap0 = None
     roots = dict(pipe=pipe, bridge=bridge, sinks=sinks, recorder=recorder)
     n_nmea = n_mav = n_pred = n_states = 0
-    rss_hourly: list[tuple[float, float]] = []
+    rss_hourly: list[tuple[float, float, float]] = []
     next_hour = 3600.0
     t_pipe = 0.0
     clock = time.perf_counter
@@ -216,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                 if "prediction" in kinds:
                     n_pred += sum(e.kind == "prediction" for e in ev)
                     lat_pred.append(c1 - c0)
-        if a.growth and snap0 is None and bridge.t_s >= t_end / 6.0:
+        if growth and snap0 is None and bridge.t_s >= t_end / 6.0:
             gc.collect()
             snap0 = (container_sizes(roots), type_counts())
         if bridge.t_s >= next_hour - 1e-9:
@@ -234,39 +254,60 @@ def main(argv: list[str] | None = None) -> int:
     gc.collect()
     rss1 = rss_mb()
     rss1_t = rss_trimmed_mb()
-    growth = []
-    if a.growth and snap0 is not None:
+    grew = []
+    if growth and snap0 is not None:
         sizes1, types1 = container_sizes(roots), type_counts()
-        growth = [f"{k}: {snap0[0].get(k, 0)} -> {n}" for k, n in sizes1.items() if n > snap0[0].get(k, 0) + 10]
-        growth += [f"objects {k}: {snap0[1].get(k, 0)} -> {n}" for k, n in
-                   sorted(types1.items(), key=lambda kv: snap0[1].get(kv[0], 0) - kv[1])[:6]
-                   if n > snap0[1].get(k, 0) + 100]
+        grew = [f"{k}: {snap0[0].get(k, 0)} -> {n}" for k, n in sizes1.items() if n > snap0[0].get(k, 0) + 10]
+        grew += [f"objects {k}: {snap0[1].get(k, 0)} -> {n}" for k, n in
+                 sorted(types1.items(), key=lambda kv: snap0[1].get(kv[0], 0) - kv[1])[:6]
+                 if n > snap0[1].get(k, 0) + 100]
     pred_bytes = Path(cfg.outputs.predictions).stat().st_size
     tmp.cleanup()
     if sys.stderr.isatty():
         print(file=sys.stderr)
+    return PipelineRun(hours, scenario, sim.h, rate_hz, tlog_path is not None, n_nmea, n_mav, n_states, n_pred,
+                       pred_bytes, wall, t_pipe, lat_pred.values(), lat_state.values(), rss0, rss1, rss0_t,
+                       rss1_t, rss_hourly, grew)
 
-    n_in = n_nmea + n_mav
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hours", type=float, default=6.0, help="simulated hours (default 6)")
+    ap.add_argument("--scenario", default="zigzag20", help="sim-bridge scenario (default zigzag20, repeats)")
+    ap.add_argument("--tlog", action="store_true", help="also write the companion's tlog (in + out)")
+    ap.add_argument("--rate-hz", type=float, default=10.0, help="MAVLink rates requested (default 10)")
+    ap.add_argument("--growth", action="store_true",
+                    help="name the containers inside the pipeline that grew between the first simulated "
+                         "sixth and the end, and the object types that multiplied")
+    a = ap.parse_args(argv)
+    if not a.hours > 0:
+        ap.error("--hours must be > 0")
+    logging.disable(logging.WARNING)  # 'late' reports etc.: the figures are the point here
+    with tempfile.TemporaryDirectory(prefix="bench_pipeline_tlog_") as td:
+        r = run(a.hours, a.scenario, Path(td) / "companion.tlog" if a.tlog else None, a.rate_hz, a.growth)
+    n_in = r.n_nmea + r.n_mav
     ms = 1e3
-    print(f"bench_pipeline: {a.hours:g} simulated h of '{a.scenario}' (sim step {sim.h:g} s, MAVLink at "
-          f"{a.rate_hz:g} Hz{', tlog on' if a.tlog else ''})")
-    print(f"  inputs       {n_in} records ({n_nmea} NMEA lines, {n_mav} MAVLink messages) -> "
-          f"{n_states} states, {n_pred} predictions ({pred_bytes / 1e6:.1f} MB JSONL)")
-    print(f"  wall time    {wall:.1f} s total ({a.hours * 3600.0 / wall:.0f}x real time); companion "
-          f"pipeline {t_pipe:.1f} s, simulator + sensors + encoding {wall - t_pipe:.1f} s")
-    print(f"  throughput   {n_in / wall:.0f} records/s overall, {n_in / t_pipe:.0f} records/s in the "
+    print(f"bench_pipeline: {r.hours:g} simulated h of '{r.scenario}' (sim step {r.sim_step_s:g} s, MAVLink at "
+          f"{r.rate_hz:g} Hz{', tlog on' if r.tlog else ''})")
+    print(f"  inputs       {n_in} records ({r.n_nmea} NMEA lines, {r.n_mav} MAVLink messages) -> "
+          f"{r.n_states} states, {r.n_pred} predictions ({r.pred_bytes / 1e6:.1f} MB JSONL)")
+    print(f"  wall time    {r.wall_s:.1f} s total ({r.hours * 3600.0 / r.wall_s:.0f}x real time); companion "
+          f"pipeline {r.pipe_s:.1f} s ({r.pipeline_x_realtime:.0f}x real time), simulator + sensors + "
+          f"encoding {r.wall_s - r.pipe_s:.1f} s")
+    print(f"  throughput   {n_in / r.wall_s:.0f} records/s overall, {n_in / r.pipe_s:.0f} records/s in the "
           f"companion pipeline")
-    lp, ls = lat_pred.values(), lat_state.values()
+    lp, ls = r.lat_pred, r.lat_state
     print(f"  latency      input completing a state -> prediction out: mean {float(lp.mean()) * ms:.2f} ms, "
           f"p99 {pct(lp, 0.99) * ms:.2f} ms, max {float(lp.max()) * ms:.2f} ms (n={len(lp)})")
     print(f"               input completing a state -> state out: mean {float(ls.mean()) * ms:.3f} ms, "
           f"p99 {pct(ls, 0.99) * ms:.3f} ms (n={len(ls)})")
-    hourly = ", ".join(f"{h:.0f} h {r:.1f}/{rt:.1f}" for h, r, rt in rss_hourly)
-    print(f"  memory RSS   start {rss0:.1f} MB, end {rss1:.1f} MB (change {rss1 - rss0:+.1f} MB); after "
-          f"malloc_trim: start {rss0_t:.1f}, end {rss1_t:.1f} MB (change {rss1_t - rss0_t:+.1f} MB)")
+    hourly = ", ".join(f"{h:.0f} h {rr:.1f}/{rt:.1f}" for h, rr, rt in r.rss_hourly)
+    print(f"  memory RSS   start {r.rss0_mb:.1f} MB, end {r.rss1_mb:.1f} MB (change {r.rss1_mb - r.rss0_mb:+.1f} MB); "
+          f"after malloc_trim: start {r.rss0_trim_mb:.1f}, end {r.rss1_trim_mb:.1f} MB "
+          f"(change {r.rss1_trim_mb - r.rss0_trim_mb:+.1f} MB)")
     if hourly:
         print(f"               hourly RSS / after trim (MB): {hourly}")
-    for g in growth:
+    for g in r.growth:
         print(f"  grew         {g}")
     return 0
 

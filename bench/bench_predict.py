@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -26,15 +27,17 @@ B = np.array([-0.0489579, 0.00241670, 0.00357681, 0])
 P = [0, 2, 1, 3]
 
 
-def timeit(fn, n=200):
+def timeit(fn, n=200, clock=time.perf_counter):
     fn()
-    t = time.perf_counter()
+    t = clock()
     for _ in range(n):
         fn()
-    return (time.perf_counter() - t) / n * 1e3
+    return (clock() - t) / n * 1e3
 
 
-def main() -> int:
+def _setup():
+    """The thesis excitation for 600 s with current; the truth state, the true linear model, the
+    identifier's snapshot forced usable (timing the identified-model path even if not yet usable)."""
     sim = Simulator(SimConfig(rudder_limit_deg=20, current_set_deg=290, current_drift_kn=1.5), thesis_excitation())
     ident = Identifier(IdentConfig(surge="nonlinear"))
     for k in range(3000):
@@ -44,28 +47,40 @@ def main() -> int:
     st = to_ship_state(sim.truth)
     cur = current_from(0.26, -0.72)
     lin = DiscreteLinearModel(A[np.ix_(P, P)], B[P], 0.2)
-    snap = ident.snapshot()
+    forced = dataclasses.replace(ident.snapshot(), usable=True)
+    return ident, st, cur, lin, forced
 
-    import dataclasses
-    Forced = dataclasses.replace(snap, usable=True)
 
+IDENTIFIED = "identified model (companion.ident.identify), h 0.2 s"
+
+
+def prediction_ms(n: int = 200, clock=time.perf_counter) -> dict[str, float]:
+    """ms per 120 s prediction for each model and baseline."""
+    _, st, cur, lin, forced = _setup()
     pr = Predictor()
-    enc = AdvisoryEncoder()
     rows = [
         ("true linear model (scalar), h 0.2 s", lambda: pr.predict(st, lin, cur)),
-        ("identified model (companion.ident.identify), h 0.2 s", lambda: pr.predict(st, Forced, cur)),
+        (IDENTIFIED, lambda: pr.predict(st, forced, cur)),
         ("CTRV baseline", lambda: pr.predict(st, None, cur, predictor="ctrv")),
         ("DR baseline", lambda: pr.predict(st, None, cur, predictor="dr")),
     ]
+    return {name: timeit(fn, n, clock) for name, fn in rows}
+
+
+def main() -> int:
+    ident, st, cur, lin, _ = _setup()
     print(f"{'120 s prediction':50s} {'ms':>8s}")
-    for name, fn in rows:
-        print(f"{name:50s} {timeit(fn):8.3f}")
+    for name, ms in prediction_ms().items():
+        print(f"{name:50s} {ms:8.3f}")
+
     def fresh_snapshot():
         ident._cache = None  # measure the work, not the per-update cache
         return ident.snapshot()
 
     snap_ms = timeit(fresh_snapshot, 10)
     print(f"{'identifier snapshot, uncached (not this module)':50s} {snap_ms:8.3f}")
+    pr = Predictor()
+    enc = AdvisoryEncoder()
 
     def end_to_end():
         pr.observe(st)
