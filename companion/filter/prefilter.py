@@ -211,7 +211,7 @@ class _Chain:
     def predict_to(self, t: float) -> None:
         dt = t - self.t
         if dt > 0.0:
-            self.kf.predict(F=self._F(dt), Q=self._Q(dt))
+            self._predict(self._F(dt), self._Q(dt))
             self.t = t
 
     def update(self, t: float, i: int, z: float, var: float, gate_reset_s: float,
@@ -252,7 +252,7 @@ class _Chain:
                 return "init"
             return "rejected"
         self.reject_since[i] = None
-        self.kf.update(np.array([[x[i, 0] + y]]), R=var, H=self._H[i])
+        self._update_scalar(i, x[i, 0] + y, var)
         self.t_update = t
         self.t_obs[i] = t
         return "ok"
@@ -267,6 +267,25 @@ class _Chain:
         xs = F @ x
         P = F @ self.kf.P @ F.T + self._Q(dt)
         return [float(v) for v in xs], [float(P[k, k]) for k in range(self.order)]
+
+    # filterpy's KalmanFilter.predict / update with H = e_i, one scalar measurement, written out:
+    # the same numbers bit for bit (the one-hot products and the 1x1 inverse are exact, the two
+    # general products stay numpy's), without its per-call generality (isscalar, eye(R), inv,
+    # deepcopy of z, prior/posterior copies), which cost most of the pre-filter's time.
+    def _predict(self, F: np.ndarray, Q: np.ndarray) -> None:
+        kf = self.kf
+        kf.x = np.dot(F, kf.x)
+        kf.P = np.dot(np.dot(F, kf.P), F.T) + Q
+
+    def _update_scalar(self, i: int, z: float, var: float) -> None:
+        kf = self.kf
+        x, P = kf.x, kf.P
+        y = z - x[i, 0]
+        k = P[:, i] * (1.0 / (P[i, i] + var))        # K = P H' S^-1
+        kf.x = x + (k * y)[:, None]
+        i_kh = np.eye(self.order)
+        i_kh[:, i] -= k
+        kf.P = np.dot(np.dot(i_kh, P), i_kh.T) + np.outer(k * var, k)  # Joseph form, as filterpy
 
 
 class _CV2D:
