@@ -153,8 +153,8 @@ def _acc_q(dt: float, q: float) -> np.ndarray:
 
 
 class _Chain:
-    """A kinematic chain x = [y, y', (y'')] of order 2 or 3 around a filterpy KalmanFilter,
-    with its own clock, chi2 gating and optional angle wrap of state 0."""
+    """A kinematic chain x = [y, y', (y'')] of order 2 or 3 held in a filterpy KalmanFilter (its
+    steps written out below), with its own clock, chi2 gating and optional angle wrap of state 0."""
 
     def __init__(self, order: int, psd: float, init_var: tuple[float, ...], gate_prob: float,
                  angle: bool = False, adapt_updates: int = 0) -> None:
@@ -211,7 +211,7 @@ class _Chain:
     def predict_to(self, t: float) -> None:
         dt = t - self.t
         if dt > 0.0:
-            self._predict(self._F(dt), self._Q(dt))
+            _kf_predict(self.kf, self._F(dt), self._Q(dt))
             self.t = t
 
     def update(self, t: float, i: int, z: float, var: float, gate_reset_s: float,
@@ -262,20 +262,17 @@ class _Chain:
         dt = t - self.t
         x = self.kf.x[:, 0]
         if dt <= 0.0:
-            return [float(v) for v in x], [float(self.kf.P[k, k]) for k in range(self.order)]
+            return x.tolist(), self.kf.P.diagonal().tolist()
         F = self._F(dt)
         xs = F @ x
         P = F @ self.kf.P @ F.T + self._Q(dt)
-        return [float(v) for v in xs], [float(P[k, k]) for k in range(self.order)]
+        return xs.tolist(), P.diagonal().tolist()
 
-    # filterpy's KalmanFilter.predict / update with H = e_i, one scalar measurement, written out:
-    # the same numbers bit for bit (the one-hot products and the 1x1 inverse are exact, the two
-    # general products stay numpy's), without its per-call generality (isscalar, eye(R), inv,
-    # deepcopy of z, prior/posterior copies), which cost most of the pre-filter's time.
-    def _predict(self, F: np.ndarray, Q: np.ndarray) -> None:
-        kf = self.kf
-        kf.x = np.dot(F, kf.x)
-        kf.P = np.dot(np.dot(F, kf.P), F.T) + Q
+    # filterpy's KalmanFilter.update with H = e_i, one scalar measurement, written out: the same
+    # numbers bit for bit (the one-hot products and the 1x1 inverse are exact, the two general
+    # products stay numpy's), without its per-call generality (isscalar, eye(R), inv, deepcopy
+    # of z, prior/posterior copies), which cost most of the pre-filter's time.
+    _EYE = {2: np.eye(2), 3: np.eye(3)}
 
     def _update_scalar(self, i: int, z: float, var: float) -> None:
         kf = self.kf
@@ -283,9 +280,9 @@ class _Chain:
         y = z - x[i, 0]
         k = P[:, i] * (1.0 / (P[i, i] + var))        # K = P H' S^-1
         kf.x = x + (k * y)[:, None]
-        i_kh = np.eye(self.order)
+        i_kh = self._EYE[self.order].copy()
         i_kh[:, i] -= k
-        kf.P = np.dot(np.dot(i_kh, P), i_kh.T) + np.outer(k * var, k)  # Joseph form, as filterpy
+        kf.P = np.dot(np.dot(i_kh, P), i_kh.T) + (k * var)[:, None] * k  # Joseph form, as filterpy
 
 
 class _CV2D:
@@ -340,7 +337,7 @@ class _CV2D:
         dt = t - self.t
         if dt > 0.0:
             F, Q = self._FQ(dt)
-            self.kf.predict(F=F, Q=Q)
+            _kf_predict(self.kf, F, Q)
             self.t = t
         H = self._Hp if pos else self._Hv
         R = np.eye(2) * var
@@ -361,7 +358,7 @@ class _CV2D:
                 return "init"
             return "rejected"
         self.reject_since[pos] = None
-        self.kf.update(zz, R=R, H=H)
+        _kf_update(self.kf, zz, R, H)
         self.t_update = t
         if pos:
             self.t_pos = t
@@ -375,6 +372,24 @@ class _CV2D:
         if dt <= 0.0:
             return [float(v) for v in x]
         return [float(x[0] + x[1] * dt), float(x[1]), float(x[2] + x[3] * dt), float(x[3])]
+
+
+# filterpy 2.0.0's KalmanFilter.predict / update (alpha = 1, no control input), the same numpy
+# calls in the same order (so the same numbers), minus its bookkeeping (prior / posterior copies,
+# deepcopy of z, likelihood resets), which cost as much as the arithmetic on these small filters.
+def _kf_predict(kf: KalmanFilter, F: np.ndarray, Q: np.ndarray) -> None:
+    kf.x = np.dot(F, kf.x)
+    kf.P = np.dot(np.dot(F, kf.P), F.T) + Q
+
+
+def _kf_update(kf: KalmanFilter, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> None:
+    x, P = kf.x, kf.P
+    y = z - np.dot(H, x)
+    PHT = np.dot(P, H.T)
+    K = np.dot(PHT, np.linalg.inv(np.dot(H, PHT) + R))
+    kf.x = x + np.dot(K, y)
+    I_KH = kf._I - np.dot(K, H)
+    kf.P = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
 
 
 class PreFilter:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import calendar
 import math
 from dataclasses import dataclass
+from math import isfinite
 
 from companion.core.health import Health, HealthConfig
 from companion.core.measurements import Kind, Measurement
@@ -193,9 +194,10 @@ class NmeaParser:
             if out is None:  # handler counted and logged the reason
                 return []
             for m in out:
-                if not m.finite():
-                    h.bad("non_finite", t_rx_s, s)
-                    return []
+                for v in m.values:
+                    if not isfinite(v):
+                        h.bad("non_finite", t_rx_s, s)
+                        return []
             h.counts["ok:" + typ] += 1
             h.counts["measurements"] += len(out)
             return out
