@@ -3,8 +3,8 @@
 
 The thesis differentiated 1 Hz angles for the rates, which made the estimator track noise;
 its 0.2 Hz FIR fixed that but delayed the prediction after a rudder order. Here each rate is a
-state of a small kinematic Kalman filter (filterpy ``KalmanFilter``), so it is estimated from
-the angle samples (and a rate sensor when there is one) with little lag:
+state of a small kinematic Kalman filter, so it is estimated from the angle samples (and a
+rate sensor when there is one) with little lag:
 
 - heading: x = [psi, r, r_dot], white jerk; heading innovation wrapped to [-pi, pi);
 - roll:    x = [phi, p, p_dot], white jerk;
@@ -24,6 +24,12 @@ grid instant <= t_now (live, replay and simulation share this one code path; the
 pure function of the input sequence). Measurements older than the last emitted instant are
 late (counted, dropped); a jump backwards or forwards of more than ``clock_jump_s`` restarts
 the filters on the new time base (counted).
+
+The Kalman steps are filterpy 2.0.0's ``KalmanFilter.predict`` / ``update`` written out
+(``_kf_predict``, ``_kf_update``, ``_Chain._update_scalar``; tests/test_prefilter_kf.py checks
+them against filterpy bit for bit) and the chi2 gate is scipy.stats' ``chi2.ppf`` formula: importing
+filterpy pulls in scipy.stats, ~70 MB of a companion computer's memory and most of the start-up
+time, and its per-call generality cost more than the arithmetic on these 2- to 4-state filters.
 """
 
 from __future__ import annotations
@@ -33,8 +39,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from companion.core.geo import LocalFrame
 from companion.core.health import Health, HealthConfig
@@ -153,8 +158,8 @@ def _acc_q(dt: float, q: float) -> np.ndarray:
 
 
 class _Chain:
-    """A kinematic chain x = [y, y', (y'')] of order 2 or 3 held in a filterpy KalmanFilter (its
-    steps written out below), with its own clock, chi2 gating and optional angle wrap of state 0."""
+    """A kinematic chain x = [y, y', (y'')] of order 2 or 3 (a Kalman filter), with its own
+    clock, chi2 gating and optional angle wrap of state 0."""
 
     def __init__(self, order: int, psd: float, init_var: tuple[float, ...], gate_prob: float,
                  angle: bool = False, adapt_updates: int = 0) -> None:
@@ -162,12 +167,12 @@ class _Chain:
         self.psd = psd
         self.angle = angle
         self.init_var = init_var
-        self.kf = KalmanFilter(dim_x=order, dim_z=1)
+        self.kf = _KfState(order)
         self.t: float | None = None
         self.t_update = -math.inf           # last accepted update, per observed state
         self.t_obs = [-math.inf] * order
         self.reject_since: list[float | None] = [None] * order  # per measured state
-        self._gate = chi2.ppf(gate_prob, 1)
+        self._gate = _chi2_ppf(gate_prob, 1)
         self._H = [np.eye(1, order, i) for i in range(order)]
         # measurement-noise adaptation per measured state (see ``update``)
         self._adapt = 1.0 / adapt_updates if adapt_updates > 0 else 0.0
@@ -290,13 +295,13 @@ class _CV2D:
 
     def __init__(self, cfg: PreFilterConfig) -> None:
         self.cfg = cfg
-        self.kf = KalmanFilter(dim_x=4, dim_z=2)
+        self.kf = _KfState(4)
         self.t: float | None = None
         self.t_pos = -math.inf
         self.t_vel = -math.inf
         self.t_update = -math.inf
         self.reject_since: dict[bool, float | None] = {True: None, False: None}  # per pos/vel
-        self._gate = chi2.ppf(cfg.gate_prob, 2)
+        self._gate = _chi2_ppf(cfg.gate_prob, 2)
         self._Hp = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
         self._Hv = np.array([[0, 1.0, 0, 0], [0, 0, 0, 1.0]])
 
@@ -374,15 +379,29 @@ class _CV2D:
         return [float(x[0] + x[1] * dt), float(x[1]), float(x[2] + x[3] * dt), float(x[3])]
 
 
+def _chi2_ppf(p: float, dof: int) -> float:
+    """scipy.stats.chi2.ppf(p, dof), by its own formula (the same number)."""
+    return float(2.0 * gammaincinv(dof / 2, p))
+
+
+class _KfState:
+    """State and covariance of a Kalman filter, named as filterpy's ``KalmanFilter``."""
+
+    def __init__(self, dim_x: int) -> None:
+        self.x = np.zeros((dim_x, 1))
+        self.P = np.eye(dim_x)
+        self._I = np.eye(dim_x)
+
+
 # filterpy 2.0.0's KalmanFilter.predict / update (alpha = 1, no control input), the same numpy
 # calls in the same order (so the same numbers), minus its bookkeeping (prior / posterior copies,
 # deepcopy of z, likelihood resets), which cost as much as the arithmetic on these small filters.
-def _kf_predict(kf: KalmanFilter, F: np.ndarray, Q: np.ndarray) -> None:
+def _kf_predict(kf, F: np.ndarray, Q: np.ndarray) -> None:
     kf.x = np.dot(F, kf.x)
     kf.P = np.dot(np.dot(F, kf.P), F.T) + Q
 
 
-def _kf_update(kf: KalmanFilter, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> None:
+def _kf_update(kf, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> None:
     x, P = kf.x, kf.P
     y = z - np.dot(H, x)
     PHT = np.dot(P, H.T)
