@@ -106,7 +106,7 @@ def _parse(parser, data: bytes):
     return [m for m in (parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run():
     core = SitlJsonPhysics(_make_sim, steer_full_deg=STEER_FULL_DEG, hold_s=0.0)
     sitl = FakeSitl(core)
