@@ -83,11 +83,11 @@ def test_null_zone_shows_the_heading_line_only_when_the_path_stays_near_it():
 def test_zigzag_max_roll_interval_contains_the_truth_or_is_not_published(tmp_path):
     """The early over-confident roll (a young model predicting 31-33 deg at t = 49 s of a 20 deg
     zig-zag, truth < 5 deg) must be a wide interval holding the truth or not be published;
-    continued to 120 s so that published intervals are checked too."""
+    continued to 200 s so that published intervals are checked too."""
     env = child_env(tmp_path)
     log, held, truth, pred = (tmp_path / n for n in ("l.nmea", "held.csv", "truth.csv", "p.jsonl"))
-    subprocess.run([need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "120", "--fast",
-                    "--nmea-log", log, "--held-truth-csv", held, "--held-truth-every", "2",
+    subprocess.run([need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "200", "--fast",
+                    "--nmea-log", log, "--held-truth-csv", held, "--held-truth-every", "4",
                     "--held-truth-horizon", "125", "--truth-csv", truth],
                    check=True, env=env, capture_output=True, timeout=100)
     subprocess.run([need("companion"), "replay", str(log), "--predictions", str(pred), "--quiet"],

@@ -4,10 +4,10 @@
 An ensemble of the identified model, integrated as one numpy array with a leading member axis:
 
 - **parameter draws**: per MISO output (thesis III.B.6: each its own P) theta ~ N(theta_hat,
-  s^2 m P) with s^2 the output's recent one-step (prior) error variance (the ELS P is the
-  covariance per unit noise variance, thesis eq. 3.20) and m the steps of the integrated
-  regression (``IdentConfig.diff_window_s``): overlapping windows count each datum m times, so
-  P alone is m-fold over-confident. Antithetic pairs (z, -z) keep the ensemble centred;
+  m P sigma2), the identifier's named estimates (``IdentifiedModel.estimates``: P sigma2 with
+  sigma2 the residual variance, thesis eq. 3.20) and m the steps of the integrated regression
+  (``IdentConfig.diff_window_s``): overlapping windows count each datum m times, so P sigma2
+  alone is m-fold over-confident. Antithetic pairs (z, -z) keep the ensemble centred;
 - **state draws**: the start state's uncertainty (heading, yaw and roll rate, roll, speed) at the
   pre-filter's noise figures and the current estimate's;
 - **integration**: the same prime-I rate model as the predictor (x' += tau (A' x' + B' delta +
@@ -54,8 +54,7 @@ class CorridorConfig:
     max_step_s: float = 2.0         # ... at most this
     max_steps: int = 600            # bound on the ensemble's steps (small craft, long horizons)
     seed: int = 2003                # the draws are fixed: same log -> same corridor
-    overlap_inflation: bool = True  # s^2 m P (module docstring), not s^2 P
-    noise_ewma_s: float = 60.0      # time constant of the one-step error variance s^2
+    overlap_inflation: bool = True  # m P sigma2 (module docstring), not P sigma2
     # start-state uncertainty, 1 sigma (sensor figures: the pre-filter's posterior is tighter)
     heading_std_deg: float = 0.1
     yaw_rate_std_degps: float = 0.01
@@ -131,80 +130,42 @@ def _stdnormal(cfg: CorridorConfig, n: int) -> np.ndarray:
     return np.concatenate([z, -z])
 
 
-class NoiseTracker:
-    """Recent one-step prediction error variance s^2 per estimator, sampled at the
-    publication rate from ``MisoEstimator.last_error`` (an exponentially weighted mean)."""
-
-    def __init__(self, tau_s: float) -> None:
-        self.tau_s = tau_s
-        self.var: dict[int, float] = {}
-        self.t_last = math.nan
-
-    def update(self, t_s: float, errors: list[float]) -> list[float]:
-        dt = t_s - self.t_last if math.isfinite(self.t_last) else math.inf
-        self.t_last = t_s
-        a = 1.0 - math.exp(-dt / self.tau_s) if dt > 0 else 0.0
-        out = []
-        for i, e in enumerate(errors):
-            v = self.var.get(i)
-            if math.isfinite(e):
-                e2 = e * e
-                v = e2 if v is None else v + max(a, 0.02) * (e2 - v)
-                self.var[i] = v
-            out.append(v if v is not None else math.nan)
-        return out
-
-
-def draw_params(ident, model, cfg: CorridorConfig, noise_var: list[float]) -> EnsembleParams | None:
+def draw_params(model, cfg: CorridorConfig, overlap_steps: tuple[int, int] = (1, 1)) -> EnsembleParams | None:
     """Member 0 = the snapshot's estimate; members 1.. drawn from each MISO output's
-    N(theta, s^2 m P) over its base parameters (the ELS noise terms only act on the first
-    prediction step and are left out). None when the estimators cannot be read."""
-    try:
-        states = tuple(ident.states)
-        outputs = tuple(ident.outputs)
-        terms = tuple(ident.terms)
-        ests = list(ident.est)
-    except AttributeError:
+    N(theta, m P sigma2) over its base parameters (``model.estimates``: companion.ident.model
+    OutputEstimate; the ELS noise terms only act on the first prediction step and are left
+    out). ``overlap_steps`` = m of the lateral and surge integrated regressions. None when
+    the model has no estimates (a given model, not an identified one)."""
+    ests = tuple(getattr(model, "estimates", ()))
+    if not ests:
         return None
-    col = {"v": 0, "p": 1, "r": 2, "phi": 3}
-    nt = len(terms)
-    nz = 4 + 1 + nt + 1
+    terms = tuple(model.terms)
+    col = {"v": 0, "p": 1, "r": 2, "phi": 3, "delta": 4, "1": 5 + len(terms)}
+    col.update({t: 5 + j for j, t in enumerate(terms)})
+    nz = 6 + len(terms)
     Mp = cfg.members + 1
-    m = float(ident.cfg.diff_steps) if cfg.overlap_inflation else 1.0
+    Z = _stdnormal(cfg, sum(e.n_base for e in ests))
     theta = np.zeros((Mp, 3, nz))
-    total = sum(e.n_base for e in ests) + (ident.surge_est.n_base if ident.surge_est is not None else 0)
-    Z = _stdnormal(cfg, total)
+    surge = None
     off = 0
-    for i, (o, est) in enumerate(zip(outputs, ests)):
+    for est in ests:
         nb = est.n_base
         mean = np.asarray(est.theta[:nb], float)
-        P = np.asarray(est.P[:nb, :nb], float)
-        s2 = noise_var[i] if i < len(noise_var) and math.isfinite(noise_var[i]) else 1.0
-        dev = _chol_draws(P * (s2 * m), Z[:, off:off + nb])
+        lateral = est.output != "u"
+        m = float(overlap_steps[0 if lateral else 1]) if cfg.overlap_inflation else 1.0
+        dev = _chol_draws(np.asarray(est.cov[:nb, :nb], float) * m, Z[:, off:off + nb])
         off += nb
         if dev is None:
             return None
-        cols = [col[s] for s in states] + [4] + [5 + j for j in range(nt)]
-        if nb > len(cols):
-            cols.append(nz - 1)            # the bias column (when that output has one)
-        row = col[o]
-        theta[0, row, cols] = mean
-        theta[1:, row, cols] = mean + dev
-    surge = None
-    se = ident.surge_est
-    if se is not None and getattr(model, "surge_kind", "") == "nonlinear":
-        nb = se.n_base
-        mean = np.asarray(se.theta[:nb], float)
-        s2 = noise_var[len(ests)] if len(noise_var) > len(ests) and math.isfinite(noise_var[len(ests)]) else 1.0
-        ms = float(ident.cfg.surge_diff_steps) if cfg.overlap_inflation else 1.0
-        dev = _chol_draws(np.asarray(se.P[:nb, :nb], float) * (s2 * ms), Z[:, off:off + nb])
-        if dev is None:
-            return None
-        surge = np.empty((Mp, nb))
-        surge[0] = mean
-        surge[1:] = mean + dev
+        if lateral:
+            cols = [col[c] for c in est.columns[:nb]]
+            row = col[est.output]
+            theta[0, row, cols] = mean
+            theta[1:, row, cols] = mean + dev
+        elif getattr(model, "surge_kind", "") == "nonlinear":
+            surge = np.vstack([mean, mean + dev])
     return EnsembleParams(theta=theta, surge=surge, terms=terms,
-                          surge_terms=tuple(getattr(model, "surge_terms", ())), outputs=outputs,
+                          surge_terms=tuple(getattr(model, "surge_terms", ())), outputs=tuple(model.outputs),
                           length_m=float(model.length_m), u0_mps=float(model.u0_mps),
                           n_ref_rpm=float(model.n_ref_rpm), h_s=float(model.h_s))
 
@@ -609,7 +570,6 @@ class Corridor:
         self.cfg = cfg
         self.pcfg = pcfg
         self.calib = Calibrator(cfg, pcfg.horizon_s)
-        self.noise = NoiseTracker(cfg.noise_ewma_s)
         self._ep_key = None
         self._ep = None
         self._hist: deque = deque()        # recent states (hindcast inputs and track)
@@ -641,15 +601,14 @@ class Corridor:
         return np.linspace(0.0, H, n + 1)
 
     def params(self, ident, model) -> EnsembleParams | None:
-        """Parameter draws for the model snapshot (cached per snapshot)."""
+        """Parameter draws for the model snapshot (cached per snapshot); ``ident`` (the
+        Identifier, or None) gives the integrated regressions' overlap m."""
         key = (id(model), getattr(model, "t_s", None), getattr(model, "n_updates", None))
         if key == self._ep_key:
             return self._ep
-        errs = [e.last_error for e in ident.est]
-        if ident.surge_est is not None:
-            errs.append(ident.surge_est.last_error)
-        var = self.noise.update(float(getattr(model, "t_s", math.nan)), errs)
-        self._ep = draw_params(ident, model, self.cfg, var)
+        icfg = getattr(ident, "cfg", None)
+        m = (int(getattr(icfg, "diff_steps", 1)), int(getattr(icfg, "surge_diff_steps", 1)))
+        self._ep = draw_params(model, self.cfg, m)
         self._ep_key = key
         return self._ep
 
@@ -702,7 +661,7 @@ class Corridor:
         for nom, sd, floor in ((nominal_roll[0], sp.roll_port_std_deg[j], max(0.0, -start_roll_deg)),
                                (nominal_roll[1], sp.roll_stbd_std_deg[j], max(0.0, start_roll_deg))):
             hw = hw_roll * self.roll_sigma(float(sd), nom - floor)
-            lo, hi = max(floor, nom - hw), nom + hw
+            lo, hi = max(0.0, nom - hw), nom + hw   # the measured start roll is uncertain too
             if not (math.isfinite(hi) and hi <= c.roll_unknown_deg):
                 known = False
             ivs.append((lo, hi))
@@ -713,7 +672,7 @@ class Corridor:
     def attach(self, pred, state, model, ident, current, rudder_rate_radps: float):
         """The prediction with corridor fields (only for the identified model: the baselines'
         uncertainty is not modelled, their corridor fields stay empty)."""
-        if not self.cfg.enabled or ident is None or pred.model in ("ctrv", "dr") \
+        if not self.cfg.enabled or pred.model in ("ctrv", "dr") \
                 or not pred.model_usable:
             return pred
         res = self.run(state, model, ident, current, [OrderSchedule.held()], rudder_rate_radps)
