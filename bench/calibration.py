@@ -12,6 +12,7 @@ probability`` would publish). Split at 10 L/U0 after the start (the young model)
 An unbounded corridor (a young model's diverging draws) counts as covering and is counted.
 
     .venv/bin/python bench/calibration.py [--only thesis zigzag20] [--jobs 2] [--every 4]
+    .venv/bin/python bench/calibration.py --timing     # ms per corridor, per 8 trial paths
 """
 
 from __future__ import annotations
@@ -160,13 +161,51 @@ def _row(name, phase, rs) -> str:
             f"{np.median([x[('err', 120.0)] for x in rs]):8.3f} {unb:4.2f}")
 
 
+def timing(n: int = 30) -> str:
+    """ms per corridor (one held-order path) and per batch of the 8 standard trial paths, on
+    the containership identified over 400 s of the thesis excitation."""
+    from companion.predict.corridor import OrderSchedule
+    from companion.predict.trial import standard_trials
+    sim, lim = _sim("thesis")
+    ident = Identifier(IdentConfig())
+    pcfg = PredictConfig(rudder_limit_deg=lim)
+    pred = Predictor(pcfg)
+    stage = TrustStage(CorridorConfig(), pcfg, 175.0)
+    for k in range(4001):
+        if k % 2 == 0:
+            s = to_ship_state(sim.truth)
+            ident.update(s)
+            pred.observe(s)
+        sim.step()
+    s = to_ship_state(sim.truth)
+    m = ident.snapshot()
+    rate = pred.rudder_rate.rate_radps
+    reqs = standard_trials(lim)
+
+    def clock(fn):
+        fn()
+        t = time.perf_counter()
+        for _ in range(n):
+            fn()
+        return (time.perf_counter() - t) / n * 1e3
+    c = clock(lambda: stage.corridor.run(s, m, ident, None, [OrderSchedule.held()], rate))
+    t8 = clock(lambda: stage.trials(s, m, ident, None, pred, reqs))
+    p0 = clock(lambda: pred.predict(s, m, None))
+    return (f"timing (usable {m.usable}): prediction {p0:.2f} ms, corridor {c:.2f} ms (goal <= 10), "
+            f"8 trial paths with corridors {t8:.2f} ms (goal < 50)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", help="scenario names (default: the suite and the fleet)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--every", type=float, default=4.0, help="held-order fork every S s (default 4)")
     ap.add_argument("--duration-lu", type=float, default=24.0, help="run length in L/U0 (default 24: 600 s)")
+    ap.add_argument("--timing", action="store_true", help="only the cost of a corridor and of 8 trial paths")
     a = ap.parse_args(argv)
+    if a.timing:
+        print(timing())
+        return 0
     names = a.only or (list(SCENARIOS) + list(FLEET))
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
