@@ -22,7 +22,7 @@ class _Turn:
     bias_roll_rad = float("nan")
 
     def lateral_step(self, v, p, r, phi, d, U, first, U1=None):
-        return v, p * 0.99 - 1e-4, r
+        return v, p * 0.99 - 1e-5, r   # heels to port, ~6 deg over 120 s
 
     def surge_step(self, u, v, r, dsq, nn, first):
         return u

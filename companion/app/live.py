@@ -339,6 +339,10 @@ def save_model(path: Path, pipe: Pipeline) -> bool:
     """Save the identified model (atomically); True when written."""
     if pipe.ident is None or pipe.n_states == 0:
         return False
+    if pipe.ident.not_saveable:
+        log.warning("model not saved (it %s); the previous model file is kept",
+                    pipe.ident.not_saveable)
+        return False
     try:
         save_model_atomic(path, pipe.ident.to_dict())
     except OSError as e:

@@ -47,7 +47,7 @@ def run_trial(cfg, args) -> int:
         reqs.append(TrialRequest.single(args.rudder if args.rudder is not None else math.nan,
                                         args.rpm if args.rpm is not None else math.nan, args.after))
     if args.standard:
-        reqs += standard_trials(cfg.predict.rudder_limit_deg, args.after)
+        reqs += standard_trials(math.degrees(pipe.predictor.rudder_limit_rad()), args.after)
     preds = pipe.trust.trials(s, model, pipe.ident, pipe.current.estimate, pipe.predictor, reqs)
     if not preds:
         print(f"{prog}: no trial path at t = {s.t_s:.1f} s (heading or position not valid)", file=sys.stderr)

@@ -69,7 +69,10 @@ class Pipeline:
         self.sway_source = "none"      # "log" | "observer" | "none", in the status
         self.current = CurrentEstimator(cfg.current, observer=CurrentObserver(cfg.observer, scale),
                                         scale=scale)
-        self.predictor = Predictor(cfg.predict)
+        # the predictor's envelope is in the ship's units too
+        self.predictor = Predictor(dataclasses.replace(cfg.predict, length_m=ship.length_m,
+                                                       u0_mps=ship.u0_mps))
+        self._model_said = ""        # the last model reason told as a status event
         self.trust = TrustStage(cfg.corridor, cfg.predict, ship.length_m)   # corridor, advice, trials
         self.model = None
         self.last_state: ShipState | None = None
@@ -199,10 +202,19 @@ class Pipeline:
             self.model = self.ident.snapshot()
             if can:
                 p = self.predictor.predict(s, self.model, est)
+                if self.predictor.fault and self.model.usable:
+                    # the fall-back was published; the model is not usable, nor saved
+                    self.ident.reject(self.predictor.fault)
+                    self.model = self.ident.snapshot()
                 p = self.trust.publish(p, s, self.model, self.ident, est, self.predictor)
                 self.last_prediction = p
                 self.n_predictions += 1
                 ev.append(Event("prediction", s.t_s, p))
+            said = "usable" if self.model.usable else "not usable"
+            if said != self._model_said and (self.model.usable or self._model_said):
+                # told when usability changes (at most once per dwell, companion.ident.skill)
+                self._model_said = said
+                ev.append(Event("status", s.t_s, (f"MODEL: {self.ident.reason}", not self.model.usable)))
         return ev
 
     def status(self) -> dict:

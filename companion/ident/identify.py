@@ -149,6 +149,7 @@ class IdentConfig:
     usable_clear_skill: float = 1.0  # ... above this (twice: worse than persistence) clears it
     usable_min_change: float = 0.01  # prime-I RMS change (all outputs) a window needs to be judged
     usable_max_growth_1ps: float = 0.01   # a mode growing faster than this is not usable
+    usable_dwell_LU: float = 10.0    # at most one skill-driven usable/not-usable change per this many L/U0
 
     def __post_init__(self) -> None:
         if self.model not in STRUCTURES:
@@ -215,8 +216,22 @@ class _Sample(NamedTuple):
     terms: tuple         # lateral term values at x
 
 
+# Prime-I magnitudes beyond these are not a ship's motion but a sensor or number fault: such a
+# state is refused (counted as absurd) so it cannot poison the estimates. Scale-free: |v'| = 1
+# is drifting sideways at full speed, |r'| = 4 a turning radius of L/4, |phi| 75 deg.
+_ABSURD = {"v": 1.0, "p": 50.0, "r": 4.0, "phi": 1.3}
+_NUMERIC = (ArithmeticError, ValueError, np.linalg.LinAlgError)
+
+
 class Identifier:
-    """Feeds ShipStates to one MISO ELS per lateral output plus the surge estimator."""
+    """Feeds ShipStates to one MISO ELS per lateral output plus the surge estimator.
+
+    Never raises on a number (docs/design.md sec. 5): absurd states are refused and counted
+    (``n_absurd``), a numeric failure inside the estimators is counted (``n_numeric``), resets
+    them and clears usability; ``reject`` takes a diverging prediction from the predictor. A
+    model that ever did either is not saved as a warm start (``not_saveable`` says why), and a
+    warm start whose first judged skill check fails is dropped (``warm_start`` says why).
+    """
 
     def __init__(self, cfg: IdentConfig | None = None, vessel: str = "") -> None:
         self.cfg = cfg = cfg if cfg is not None else IdentConfig()
@@ -250,7 +265,12 @@ class Identifier:
         self.n_invalid = 0
         self.n_gaps = 0
         self.n_updates = 0
-        self.warm_start = ""         # "", "accepted ..." or "refused: <reason>"
+        self.warm_start = ""         # "", "accepted ...", "refused: <reason>" or "dropped: <reason>"
+        self.n_absurd = 0
+        self.n_numeric = 0
+        self.n_rejected = 0          # predictions the predictor refused to publish (diverged)
+        self.not_saveable = ""       # why this model must not be saved ("" = it may be)
+        self._judged = 0             # skill checks that judged the model
         self._conv = ConvergenceTracker(cfg.converge_window_s, cfg.converge_tol, cfg.min_converge_s)
         # usability: recent regression records for the simulation-skill check
         self._buf: deque[StepRecord] = deque()
@@ -258,7 +278,8 @@ class Identifier:
         self._sw = IntegratedWindow(cfg.surge_diff_steps)
         self._next_check = -math.inf
         self._skill: dict[str, float] = {}
-        self._latch = UsabilityLatch(cfg.usable_set_skill, cfg.usable_clear_skill)
+        self._latch = UsabilityLatch(cfg.usable_set_skill, cfg.usable_clear_skill,
+                                     dwell_s=cfg.usable_dwell_LU * cfg.length_m / cfg.u0_mps)
         self._n_div_seen = 0
         self._max_growth = math.nan
         self._cache: tuple[int, IdentifiedModel] | None = None
@@ -271,6 +292,46 @@ class Identifier:
 
     def update(self, state: ShipState) -> bool:
         """One state at the estimator rate. Returns True when the estimators were updated."""
+        try:
+            return self._update(state)
+        except _NUMERIC as e:
+            self.numeric_fault(f"identification: {type(e).__name__}: {e}")
+            return False
+
+    def numeric_fault(self, why: str) -> None:
+        """A number went wrong inside identification: count it, restart the estimators from
+        P0 (the last healthy estimate is kept by each), clear usability, never save."""
+        self.n_numeric += 1
+        for e in self.est + ([self.surge_est] if self.surge_est is not None else []):
+            e._diverged(why)
+        self._n_div_seen = sum(e.n_divergences for e in self.est) + \
+            (self.surge_est.n_divergences if self.surge_est is not None else 0)
+        self._latch.clear(self.t_s, f"numeric fault ({why})")
+        self._prev = None
+        self._clear_windows()
+        self.not_saveable = self.not_saveable or why
+        self._cache = None
+
+    def reject(self, why: str) -> None:
+        """The predictor refused this model's path (it left the ship's envelope): not usable
+        (held off for the dwell time), never saved; a warm start that does this is dropped."""
+        self.n_rejected += 1
+        self._latch.clear(self.t_s, why)
+        self.not_saveable = self.not_saveable or why
+        if self.warm_start.startswith("accepted") and self._judged == 0:
+            self._drop_warm_start(why)
+        self._cache = None
+
+    def _drop_warm_start(self, why: str) -> None:
+        fresh = type(self)(self.cfg, vessel=self.vessel)
+        self.est, self.surge_est = fresh.est, fresh.surge_est
+        self.n_updates = 0
+        self._n_div_seen = 0
+        self._conv = fresh._conv
+        self._latch.clear(self.t_s, f"warm start dropped: {why}")
+        self.warm_start = f"dropped: {why}"
+
+    def _update(self, state: ShipState) -> bool:
         self.n_states += 1
         cfg = self.cfg
         vals = [getattr(state, n) for n in self._need_t]
@@ -293,6 +354,14 @@ class Identifier:
         if "p" in self.states:
             xs["p"] = state.p_radps * L / U
             xs["phi"] = state.phi_rad
+        if any(abs(xs[n]) > _ABSURD[n] for n in xs) or not math.isfinite(U) \
+                or U > 100.0 * cfg.u0_mps or not math.isfinite(state.delta_rad + 0.0) \
+                or abs(state.delta_rad) > math.pi:
+            self.n_absurd += 1
+            self.n_invalid += 1
+            self._prev = None
+            self._clear_windows()
+            return False
         x_now = tuple(xs[s] for s in self.states)
         if self._term_fns:
             k = (cfg.u0_mps / U) ** 2
@@ -400,6 +469,8 @@ class Identifier:
 
     def _eigs(self, A_p: np.ndarray) -> np.ndarray:
         cfg = self.cfg
+        if not np.all(np.isfinite(A_p)):
+            return np.full(len(self.states), math.nan, dtype=complex)
         tau0 = cfg.h_s * cfg.u0_mps / cfg.length_m
         F = augmented_F(A_p, self.outputs, self.states, tau0, cfg.roll_row)
         return discrete_eigenvalues(F, tau0, cfg.u0_mps, cfg.length_m)
@@ -418,7 +489,12 @@ class Identifier:
         # A window whose aggregate change is below usable_min_change (straight running, or
         # sensor noise alone) is not judged.
         if P > n * cfg.usable_min_change ** 2:
-            self._latch.judge(self._skill["all"])
+            sk = self._skill["all"]
+            self._judged += 1
+            if self._judged == 1 and self.warm_start.startswith("accepted") and not sk <= cfg.usable_clear_skill:
+                self._drop_warm_start(f"first check skill {sk:.2f} worse than the fall-back")
+                return
+            self._latch.judge(sk, self.t_s)
 
     def _track_convergence(self) -> None:
         cfg = self.cfg
@@ -463,7 +539,7 @@ class Identifier:
             n_div += self.surge_est.n_divergences
         if n_div != self._n_div_seen or not finite:
             self._n_div_seen = n_div
-            self._latch.clear()
+            self._latch.clear(self.t_s, "estimator reset (divergence)" if finite else "non-finite parameters")
             self._buf.clear()
 
     @property
@@ -475,12 +551,23 @@ class Identifier:
         """The latch, gated by stability: no mode growing faster than usable_max_growth_1ps."""
         return self._latch.on and self._max_growth <= self.cfg.usable_max_growth_1ps
 
+    @property
+    def reason(self) -> str:
+        """Why the model is (not) usable, in a few words (status, STATUSTEXT)."""
+        if self._latch.on and not self._max_growth <= self.cfg.usable_max_growth_1ps:
+            return f"not usable: a mode grows at {self._max_growth:.3g}/s"
+        return self._latch.reason
+
     def snapshot(self) -> IdentifiedModel:
         """The current model; cached until the next ``update`` (snapshot and params_row are both
         called at 1 Hz by the pipeline)."""
         if self._cache is not None and self._cache[0] == self.n_states:
             return self._cache[1]
-        m = self._snapshot()
+        try:
+            m = self._snapshot()
+        except _NUMERIC as e:
+            self.numeric_fault(f"snapshot: {type(e).__name__}: {e}")
+            m = self._snapshot()
         self._cache = (self.n_states, m)
         return m
 
@@ -538,9 +625,14 @@ class Identifier:
         head = "converged" if conv else ("identifying" if self.n_updates else "no data")
         if usable and not conv:
             head = "usable (adapting)"
-        status = f"{head}; updates {self.n_updates}, invalid {self.n_invalid}, gaps {self.n_gaps}" \
-                 f", resets {sum(e.n_resets for e in self.est)}, divergences {n_div}; " + " ".join(statuses)
-        if self.warm_start.startswith("refused"):
+        status = f"{head} ({self.reason}); updates {self.n_updates}, invalid {self.n_invalid}" \
+                 f", gaps {self.n_gaps}, resets {sum(e.n_resets for e in self.est)}, divergences {n_div}"
+        for n, what in ((self.n_absurd, "absurd states"), (self.n_numeric, "numeric faults"),
+                        (self.n_rejected, "diverged predictions")):
+            if n:
+                status += f", {what} {n}"
+        status += "; " + " ".join(statuses)
+        if self.warm_start.startswith(("refused", "dropped")):
             status += f"; warm start {self.warm_start}"
         return IdentifiedModel(
             kind=cfg.model, outputs=self.outputs, states=self.states, h_s=cfg.h_s, length_m=L,

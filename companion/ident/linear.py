@@ -93,6 +93,8 @@ def discrete_eigenvalues(F: np.ndarray, tau: float, U_mps: float, L_m: float, mu
 def nomoto_KT(A: np.ndarray, B: np.ndarray, r_index: int) -> tuple[float, float]:
     """Nomoto gain K (1/s) and equivalent time constant T (s) of r/delta for continuous A, B:
     K = G(0) = -c A^-1 B, T = T1 + T2 - T3 = -G'(0)/G(0) = -(c A^-2 B)/(c A^-1 B)."""
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        return math.nan, math.nan
     try:
         x1 = np.linalg.solve(A, B)
         x2 = np.linalg.solve(A, x1)
@@ -109,7 +111,8 @@ def sensor_biases(B_p: np.ndarray, A_phi_p: np.ndarray | None, e0_p: np.ndarray,
     """Rudder and roll sensor biases from the bias terms (sec. V.E.2): measured = true + bias
     gives e0 = -(B delta_bias + A_phi phi_bias) per row; least squares over the rows that carry
     a bias term. Returns (delta_bias_rad, phi_bias_rad); nan where not identifiable."""
-    if rows.sum() == 0:
+    if rows.sum() == 0 or not (np.all(np.isfinite(B_p)) and np.all(np.isfinite(e0_p))
+                               and (A_phi_p is None or np.all(np.isfinite(A_phi_p)))):
         return math.nan, math.nan
     if A_phi_p is None:
         M = -B_p[rows].reshape(-1, 1)

@@ -108,27 +108,53 @@ def skill(k: StepCoefs, buf, roll_row: str) -> tuple[dict[str, float], float, fl
 
 class UsabilityLatch:
     """Set after ``n_confirm`` consecutive skills below ``set_skill``, cleared after as many
-    above ``clear_skill``; in between the counts restart."""
+    above ``clear_skill``; in between the counts restart. No flapping: after a clear the latch
+    is set again no sooner than ``dwell_s`` (10 L/U0 by default) later, so it turns usable at
+    most once per dwell; clearing is never delayed (a model worse than the fall-back, a
+    diverging prediction or a numeric fault is not published). ``reason`` says why."""
 
-    def __init__(self, set_skill: float, clear_skill: float, n_confirm: int = 2) -> None:
+    def __init__(self, set_skill: float, clear_skill: float, n_confirm: int = 2,
+                 dwell_s: float = 0.0) -> None:
         self.set_skill, self.clear_skill, self.n_confirm = set_skill, clear_skill, n_confirm
+        self.dwell_s = dwell_s
         self.on = False
         self.n_good = self.n_bad = 0
+        self.changed_s = -math.inf
+        self.n_changes = 0
+        self.reason = "not usable: no skill check yet"
 
-    def judge(self, sk: float) -> None:
+    def judge(self, sk: float, t_s: float = math.nan) -> None:
         if sk < self.set_skill:
             self.n_good, self.n_bad = self.n_good + 1, 0
         elif sk > self.clear_skill:
             self.n_good, self.n_bad = 0, self.n_bad + 1
         else:
             self.n_good = self.n_bad = 0
-        if not self.on and self.n_good >= self.n_confirm:
-            self.on = True
+        held = t_s - self.changed_s < self.dwell_s    # False for nan: no dwell without a clock
+        if not self.on and self.n_good >= self.n_confirm and not held:
+            self._set(True, t_s, f"usable: skill {sk:.2f}")
         elif self.on and self.n_bad >= self.n_confirm:
-            self.on = False
+            self._set(False, t_s, f"not usable: skill {sk:.2f}, worse than the fall-back")
+        elif self.on:
+            self.reason = f"usable: skill {sk:.2f}"
+        elif sk < self.set_skill and held:
+            self.reason = f"not usable: skill {sk:.2f}, held off {self.dwell_s - (t_s - self.changed_s):.0f} s"
+        elif not self.reason.startswith("not usable: model path") and not self.reason.startswith("not usable: numeric"):
+            self.reason = f"not usable: skill {sk:.2f} (needs {self.n_confirm} checks below {self.set_skill:g})"
 
-    def clear(self) -> None:
-        self.on = False
+    def _set(self, on: bool, t_s: float, reason: str) -> None:
+        self.on = on
+        if not on:
+            self.changed_s = t_s     # the dwell runs from the last clear
+        self.n_changes += 1
+        self.reason = reason
+
+    def clear(self, t_s: float = math.nan, why: str = "") -> None:
+        if self.on:
+            self._set(False, t_s, f"not usable: {why}")
+        elif why:
+            self.changed_s = t_s if math.isfinite(t_s) else self.changed_s
+            self.reason = f"not usable: {why}"
         self.n_good = 0
 
 

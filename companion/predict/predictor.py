@@ -18,6 +18,16 @@ present state with the present orders held:
   predictions came just after a helm order (sec. V.G.2) because the rudder was frozen where it
   was. Shaft speed likewise moves toward ``n_order_rpm`` with a first-order lag;
 - the maximum port and starboard roll over the horizon and the end heading are recorded;
+- rudder limit: a configured ``rudder_limit_deg`` (> 0) wins; otherwise the limit the rudder
+  has been seen to saturate at (``RudderLimitEstimator``: ordered beyond it, the rudder parked),
+  ``rudder_limit_default_deg`` until a saturation is seen. A predictor steering toward an order
+  the rudder never reaches turns far too hard (zig-zag 20/20 on a 10 deg rudder);
+- numeric totality: every step of the model path is checked against the ship's envelope
+  (``Envelope``: roll beyond both ``roll_bound_factor`` x and ``roll_bound_margin_deg`` over the
+  largest roll seen, surge or sway beyond
+  ``speed_bound_factor`` x the fastest seen (or U0), yaw rate beyond a turning radius of L/2 at
+  that speed, anything non-finite). A path that leaves it is not published: the fall-back is,
+  the event is counted (``n_diverged``) and ``fault`` says why in one line;
 - prime-I models (``prime_I``, the identifier's snapshot): the surge step runs first and the
   new prime state is converted back at the new speed (``prime_speed_update``): the regression
   estimated x' = (v/U, pL/U, rL/U), so a held r' is a held turning radius L/r' while the ship
@@ -40,6 +50,7 @@ h = 0.2 s takes about 2 ms (bench/bench_predict.py).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -68,7 +79,10 @@ class PredictConfig:
     rudder_rate_moving_degps: float = 1.0    # slower is "not moving"
     rudder_rate_bounds_degps: tuple[float, float] = (1.0, 20.0)
     rudder_servo_tc_s: float = 1.0     # first-order lag inside the rate limit
-    rudder_limit_deg: float = 35.0     # per rudder; hard-over of a typical ship
+    rudder_limit_deg: float = 0.0      # per rudder; > 0: this limit wins; 0: learned (saturation seen)
+    rudder_limit_default_deg: float = 35.0   # ... until a saturation is seen: a typical hard-over
+    rudder_park_s: float = 2.0         # a rudder still for this long short of its order is at its limit
+    rudder_park_margin_deg: float = 2.0      # ... when the order is beyond it by more than this
     follow_rpm_order: bool = True
     shaft_tc_s: float = 5.0            # first-order shaft lag toward the RPM order
     roll_kinematics: bool = True
@@ -78,6 +92,23 @@ class PredictConfig:
     # published-path options (companion.predict.trust; docs/outputs.md)
     null_zone_L: float = 0.0           # > 0: the straight heading line unless the path leaves it by this x L
     roll_limit_deg: float = 0.0        # > 0: roll-limited rudder advice (RUDADV_P / RUDADV_S)
+    roll_bias_max_deg: float = 5.0     # ... when the bias is physical (a larger one is not applied)
+    # the ship's envelope (numeric totality, physical bounds of a published path)
+    length_m: float = 175.0            # ship length L (the pipeline copies ship.length_m here)
+    u0_mps: float = 7.0                # service speed U0 (likewise)
+    roll_bound_factor: float = 2.0     # a path rolling beyond this x the largest roll seen ...
+    roll_bound_margin_deg: float = 15.0   # ... and beyond it + this is not published (held orders
+                                          # may roll a ship further than it has yet gone)
+    roll_bound_unseen_deg: float = 45.0   # ... before any roll has been seen
+    speed_bound_factor: float = 1.5    # ... nor one faster than this x max(fastest seen, U0)
+
+    def __post_init__(self) -> None:
+        if not (self.horizon_s > 0 and self.track_every_s > 0 and self.length_m > 0 and self.u0_mps > 0):
+            raise ValueError("predict.horizon_s, track_every_s, length_m and u0_mps must be positive")
+        if not (self.rudder_limit_deg >= 0 and self.rudder_limit_default_deg > 0):
+            raise ValueError("predict.rudder_limit_deg must be >= 0 (0 = learn) and rudder_limit_default_deg > 0")
+        if not (self.roll_bound_factor >= 1 and self.speed_bound_factor >= 1):
+            raise ValueError("predict.roll_bound_factor and speed_bound_factor must be >= 1")
 
 
 class RudderRateEstimator:
@@ -134,6 +165,63 @@ class RudderRateEstimator:
             self._move_start = math.nan
 
 
+class RudderLimitEstimator:
+    """The rudder angle the steering gear saturates at, seen in the data: the order beyond the
+    rudder by more than ``rudder_park_margin_deg`` while the rudder stays within 0.2 deg for
+    ``rudder_park_s`` (parked at its stop, not slewing). The limit is the largest such parked
+    angle, raised whenever the rudder is seen beyond it. Per rudder (effective / n rudders)."""
+
+    def __init__(self, cfg: PredictConfig) -> None:
+        self.cfg = cfg
+        self.limit_rad = math.nan          # nan until a saturation has been seen
+        self._park_t = math.nan
+        self._park_delta = math.nan
+
+    def update(self, t_s: float, delta_rad: float, order_rad: float) -> None:
+        if not (math.isfinite(t_s) and math.isfinite(delta_rad)):
+            return
+        a = abs(delta_rad)
+        if math.isfinite(self.limit_rad) and a > self.limit_rad + 0.5 * DEG:
+            self.limit_rad = a
+        short = math.isfinite(order_rad) and order_rad * delta_rad > 0 \
+            and abs(order_rad) > a + self.cfg.rudder_park_margin_deg * DEG
+        if not short or not math.isfinite(self._park_delta) or abs(delta_rad - self._park_delta) > 0.2 * DEG:
+            self._park_t, self._park_delta = (t_s, delta_rad) if short else (math.nan, math.nan)
+            return
+        if t_s - self._park_t >= self.cfg.rudder_park_s:
+            self.limit_rad = a if not math.isfinite(self.limit_rad) else max(self.limit_rad, a)
+
+
+class Envelope:
+    """What the ship has shown (largest roll, fastest speed) and the bounds a published path
+    must stay within (module docstring, numeric totality)."""
+
+    def __init__(self, cfg: PredictConfig) -> None:
+        self.cfg = cfg
+        self.max_roll_rad = 0.0
+        self.max_speed_mps = 0.0
+        self.n_roll = 0              # roll samples seen
+
+    def observe(self, state: ShipState) -> None:
+        if state.ok("phi_rad") and math.isfinite(state.phi_rad) and abs(state.phi_rad) < 1.5:
+            self.max_roll_rad = max(self.max_roll_rad, abs(state.phi_rad))
+            self.n_roll += 1
+        for name in ("u_mps", "sog_mps"):
+            x = getattr(state, name)
+            if state.ok(name) and math.isfinite(x) and abs(x) < 100.0 * self.cfg.u0_mps:
+                self.max_speed_mps = max(self.max_speed_mps, abs(x))
+
+    def bounds(self, phi0: float, U0_now: float) -> tuple[float, float, float]:
+        """(roll rad, speed m/s, yaw rate rad/s) bounds for a path from roll ``phi0`` at speed
+        ``U0_now``."""
+        c = self.cfg
+        seen = max(self.max_roll_rad, abs(phi0))
+        roll = max(c.roll_bound_factor * seen, seen + c.roll_bound_margin_deg * DEG) \
+            if self.n_roll else c.roll_bound_unseen_deg * DEG
+        speed = c.speed_bound_factor * max(self.max_speed_mps, U0_now, c.u0_mps)
+        return roll, speed, 2.0 * speed / c.length_m
+
+
 class Predictor:
     """Path / max-roll predictor. Feed every state to ``observe`` (rudder-rate estimate) and
     call ``predict`` at the publication rate."""
@@ -143,10 +231,27 @@ class Predictor:
         if self.cfg.predictor not in PREDICTORS or self.cfg.fallback not in ("dr", "ctrv"):
             raise ValueError(f"unknown predictor {self.cfg.predictor!r} / fallback {self.cfg.fallback!r}")
         self.rudder_rate = RudderRateEstimator(self.cfg)
+        self.rudder_limit = RudderLimitEstimator(self.cfg)
+        self.envelope = Envelope(self.cfg)
+        self.n_diverged = 0          # model paths not published (left the envelope)
+        self.n_bad_input = 0         # predictions from states with absurd values
+        self.fault = ""              # why the last model path was not published ("" = it was)
 
     def observe(self, state: ShipState) -> None:
         if state.ok("delta_rad"):
             self.rudder_rate.update(state.t_s, state.delta_rad)
+            n_rud = max(1, len(state.rudders_rad))
+            self.rudder_limit.update(state.t_s, state.delta_rad / n_rud, state.delta_order_rad / n_rud)
+        self.envelope.observe(state)
+
+    def rudder_limit_rad(self) -> float:
+        """Per-rudder limit the prediction clips the order to: configured, else learned, else
+        the default hard-over."""
+        c = self.cfg
+        if c.rudder_limit_deg > 0:
+            return c.rudder_limit_deg * DEG
+        lim = self.rudder_limit.limit_rad
+        return lim if math.isfinite(lim) else c.rudder_limit_default_deg * DEG
 
     # ------------------------------------------------------------------ public
     def predict(self, state: ShipState, model: PredictionModel | None = None,
@@ -160,7 +265,16 @@ class Predictor:
         if kind == "model" and not usable:
             kind = self.cfg.fallback
         if kind == "model":
-            return self._predict_model(state, model, current)
+            self.fault = ""
+            try:
+                p = self._predict_model(state, model, current)
+            except (ArithmeticError, ValueError) as e:   # a model's own step may raise on any number
+                p, self.fault = None, f"model step failed ({type(e).__name__}: {e})"
+            if p is not None:
+                return p
+            self.n_diverged += 1
+            fb = self._predict_baseline(state, self.cfg.fallback, current)
+            return dataclasses.replace(fb, model_usable=False)
         return self._predict_baseline(state, kind, current)
 
     # ------------------------------------------------------------------ helpers
@@ -204,13 +318,16 @@ class Predictor:
         cur = self._current(current)
         vn, ve = state.vn_mps, state.ve_mps
         ok = state.ok("vn_mps", "ve_mps") and state.ok("psi_rad")
-        if not (math.isfinite(vn) and math.isfinite(ve)):
+        vmax = self.envelope.bounds(0.0, 0.0)[1] * 10.0
+        if not (math.isfinite(vn) and math.isfinite(ve)) or math.hypot(vn, ve) > vmax:
+            if math.isfinite(vn) and math.isfinite(ve):
+                self.n_bad_input += 1
             vn = ve = 0.0
             ok = False
-        psi = state.psi_rad if math.isfinite(state.psi_rad) else math.atan2(ve, vn)
-        phi = state.phi_rad if math.isfinite(state.phi_rad) else 0.0
-        r = state.r_radps if (kind == "ctrv" and math.isfinite(state.r_radps)) else 0.0
-        if kind == "ctrv" and not state.ok("r_radps"):
+        psi = _angle(state.psi_rad, math.atan2(ve, vn))
+        phi = state.phi_rad if _finite_within(state.phi_rad, 0.5 * math.pi) else 0.0
+        r = state.r_radps if (kind == "ctrv" and _finite_within(state.r_radps, 10.0)) else 0.0
+        if kind == "ctrv" and not (state.ok("r_radps") and r == state.r_radps):
             ok = False
         sog = math.hypot(vn, ve)
         chi = math.atan2(ve, vn)
@@ -229,7 +346,8 @@ class Predictor:
 
     # ------------------------------------------------------------------ model
     def _predict_model(self, state: ShipState, model: PredictionModel,
-                       current: CurrentEstimate | None) -> Prediction:
+                       current: CurrentEstimate | None) -> Prediction | None:
+        """The model path, or None (``fault`` says why) when it leaves the envelope."""
         c = self.cfg
         cur = self._current(current)
         cn, ce = cur[0], cur[1]
@@ -250,20 +368,24 @@ class Predictor:
             if not math.isfinite(v):
                 v = 0.0
                 ok = False
-        p = state.p_radps if math.isfinite(state.p_radps) else 0.0
-        phi = state.phi_rad if math.isfinite(state.phi_rad) else 0.0
-        r = state.r_radps if math.isfinite(state.r_radps) else 0.0
-        psi = state.psi_rad if math.isfinite(state.psi_rad) else 0.0
-        delta = state.delta_rad if math.isfinite(state.delta_rad) else 0.0
+        p = state.p_radps if _finite_within(state.p_radps, 10.0) else 0.0
+        phi = state.phi_rad if _finite_within(state.phi_rad, 0.5 * math.pi) else 0.0
+        r = state.r_radps if _finite_within(state.r_radps, 10.0) else 0.0
+        psi = _angle(state.psi_rad, 0.0)
+        delta = state.delta_rad if _finite_within(state.delta_rad, math.pi) else 0.0
         n_rud = max(1, len(state.rudders_rad))
-        dsq = state.delta_sq_rad2 if math.isfinite(state.delta_sq_rad2) else delta * delta / n_rud
+        dsq = state.delta_sq_rad2 if _finite_within(state.delta_sq_rad2, 40.0) else delta * delta / n_rud
         nabs = state.n_abs_n_rpm2 if math.isfinite(state.n_abs_n_rpm2) else 0.0
+        roll_lim, speed_lim, r_lim = self.envelope.bounds(phi, math.hypot(u, v))
+        if not (abs(u) <= speed_lim and abs(v) <= speed_lim):
+            self.n_bad_input += 1
+            raise ValueError(f"start speed {math.hypot(u, v):.3g} m/s beyond the ship's envelope")
 
         # rudder toward the order (effective rudder = sum of rudders, eq. 2.1)
         order = state.delta_order_rad
         follow = c.follow_rudder_order and math.isfinite(order)
         if follow:
-            lim = c.rudder_limit_deg * DEG * n_rud
+            lim = self.rudder_limit_rad() * n_rud
             order = min(max(order, -lim), lim)
             max_step = self.rudder_rate.rate_radps * n_rud * h
             lag = 1.0 - math.exp(-h / c.rudder_servo_tc_s) if c.rudder_servo_tc_s > 0 else 1.0
@@ -300,6 +422,11 @@ class Predictor:
             u1 = surge(u, v, r, dsq, nabs, first)
             v1, p1, r1 = lateral(v, p, r, phi, delta, U, first, sqrt(u1 * u1 + v * v) if prime else None)
             phi1 = phi + 0.5 * h * (p + p1)
+            # inside the envelope (also false for nan): else the path is not published
+            if not (-roll_lim <= phi1 <= roll_lim and -speed_lim <= u1 <= speed_lim
+                    and -speed_lim <= v1 <= speed_lim and -r_lim <= r1 <= r_lim):
+                self.fault = _diverged_why((k + 1) * h, phi1, u1, v1, r1, roll_lim, speed_lim, r_lim)
+                return None
             cphi1 = cos(phi1) if rk else 1.0
             rdot1 = r1 * cphi1
             psi1 = psi + 0.5 * h * (rdot0 + rdot1)
@@ -331,7 +458,7 @@ class Predictor:
         # The model runs in the sensors' frame (its bias terms absorb a roll-sensor offset);
         # publish the true roll: measured minus the identified roll bias (sec. V.E.2).
         pb = model.bias_roll_rad if c.correct_roll_bias else 0.0
-        if math.isfinite(pb) and pb != 0.0:
+        if math.isfinite(pb) and pb != 0.0 and abs(pb) <= c.roll_bias_max_deg * DEG:
             pts = [(t, n, e, ps, ph - pb) for (t, n, e, ps, ph) in pts]
             phi_min -= pb
             phi_max -= pb
@@ -340,6 +467,27 @@ class Predictor:
 
 def _hold_surge(u, v, r, dsq, nn, first):
     return u
+
+
+def _finite_within(x: float, bound: float) -> bool:
+    return math.isfinite(x) and abs(x) <= bound
+
+
+def _angle(x: float, default: float) -> float:
+    """An angle used as is if finite and not absurd (beyond +-1000 turns loses all precision)."""
+    return x if _finite_within(x, 6283.0) else default
+
+
+def _diverged_why(t: float, phi, u, v, r, roll_lim, speed_lim, r_lim) -> str:
+    if not all(map(math.isfinite, (phi, u, v, r))):
+        what = "non-finite state"
+    elif abs(phi) > roll_lim:
+        what = f"roll {math.degrees(phi):.0f} deg beyond {math.degrees(roll_lim):.1f}"
+    elif abs(r) > r_lim:
+        what = f"yaw rate {math.degrees(r):.1f} deg/s beyond {math.degrees(r_lim):.1f}"
+    else:
+        what = f"speed {math.hypot(u, v):.1f} m/s beyond {speed_lim:.1f}"
+    return f"model path diverged at +{t:.0f} s: {what}"
 
 
 class DiscreteLinearModel:

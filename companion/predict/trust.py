@@ -5,6 +5,7 @@ advice (companion.predict.roll_advice) and trial manoeuvres on request
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from companion.core.geo import LocalFrame
@@ -32,7 +33,16 @@ class TrustStage:
         if self.cfg.enabled:
             self.corridor.observe(state)
 
+    def _sync_rudder_limit(self, predictor) -> None:
+        """Steer the ensembles to the predictor's effective rudder limit (configured, else the
+        saturation seen, companion.predict.predictor.RudderLimitEstimator)."""
+        lim = math.degrees(predictor.rudder_limit_rad())
+        if lim != self.pcfg.rudder_limit_deg:
+            self.pcfg = dataclasses.replace(self.pcfg, rudder_limit_deg=lim)
+            self.corridor.pcfg = self.pcfg
+
     def publish(self, pred, state, model, ident, current, predictor):
+        self._sync_rudder_limit(predictor)
         rate = predictor.rudder_rate.rate_radps
         pred = self.corridor.attach(pred, state, model, ident, current, rate)
         lim = self.pcfg.roll_limit_deg
@@ -50,6 +60,7 @@ class TrustStage:
         return pred
 
     def trials(self, state, model, ident, current, predictor, requests: list[TrialRequest]):
+        self._sync_rudder_limit(predictor)
         return run_trials(self.corridor, state, model, ident, current,
                           predictor.rudder_rate.rate_radps, requests)
 
@@ -58,6 +69,7 @@ class TrustStage:
         """A MAVLink trial request (companion.predict.trial) answered; None if ``msg`` is not
         one addressed to ``own_compid``."""
         requester = (msg.get_srcSystem(), msg.get_srcComponent())
+        self._sync_rudder_limit(predictor)
         try:
             parsed = parse_trial_command(msg, own_compid, self.pcfg.rudder_limit_deg)
         except ValueError as e:
