@@ -1,0 +1,130 @@
+"""Rudder limit learned from saturation, usability hysteresis, warm starts that fail their first
+check, diverged predictions never saved (companion.predict.predictor, companion.ident.skill,
+companion.ident.identify)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from companion.core.state import ShipState
+from companion.core.units import DEG
+from companion.formats.truth import to_ship_state
+from companion.ident.identify import IdentConfig, Identifier
+from companion.ident.skill import UsabilityLatch
+from companion.predict.predictor import PredictConfig, Predictor, RudderLimitEstimator
+from sim_bridge.sim.manoeuvres import get_scenario
+from sim_bridge.sim.simulator import SimConfig, Simulator
+
+
+def _rudder_run(limit_deg: float, order_deg: float = 20.0, seconds: float = 60.0):
+    """A rudder slewing at 2.5 deg/s toward +-order, stopping at +-limit, 10 Hz."""
+    est = RudderLimitEstimator(PredictConfig())
+    d = 0.0
+    for k in range(int(seconds * 10)):
+        t = 0.1 * k
+        order = order_deg if (t // 20) % 2 == 0 else -order_deg
+        step = max(-0.25, min(0.25, order - d))
+        d = max(-limit_deg, min(limit_deg, d + step))
+        est.update(t, d * DEG, order * DEG)
+    return est.limit_rad
+
+
+def test_rudder_limit_is_the_parked_angle_short_of_the_order():
+    assert _rudder_run(10.0) == pytest.approx(10.0 * DEG)
+    assert _rudder_run(25.0, order_deg=35.0) == pytest.approx(25.0 * DEG)
+    assert math.isnan(_rudder_run(35.0, order_deg=20.0))    # reaches its orders: nothing learned
+
+
+def test_configured_rudder_limit_wins_and_default_until_seen():
+    pr = Predictor(PredictConfig())
+    assert pr.rudder_limit_rad() == pytest.approx(35.0 * DEG)
+    pr.rudder_limit.limit_rad = 10.0 * DEG
+    assert pr.rudder_limit_rad() == pytest.approx(10.0 * DEG)
+    assert Predictor(PredictConfig(rudder_limit_deg=20.0)).rudder_limit_rad() == pytest.approx(20.0 * DEG)
+
+
+def test_usability_latch_sets_at_most_once_per_dwell_and_clears_at_once():
+    latch = UsabilityLatch(0.5, 1.0, dwell_s=250.0)
+    for t in (0.0, 10.0):
+        latch.judge(0.2, t)
+    assert latch.on
+    latch.judge(2.0, 20.0)
+    latch.judge(2.0, 30.0)
+    assert not latch.on and "worse than the fall-back" in latch.reason
+    for t in range(40, 280, 10):        # good again, but held off for the dwell
+        latch.judge(0.2, float(t))
+        assert not latch.on and "held off" in latch.reason
+    latch.judge(0.2, 290.0)
+    assert latch.on and latch.n_changes == 3
+    latch.clear(300.0, "model path diverged")
+    assert not latch.on and latch.reason == "not usable: model path diverged"
+
+
+@pytest.fixture(scope="module")
+def trained():
+    sim = Simulator(SimConfig(rudder_limit_deg=20), get_scenario("zigzag10"))
+    ident = Identifier(IdentConfig(), vessel="v")
+    states = []
+    for k in range(3000):
+        tr = sim.step()
+        if k % 2 == 0:
+            states.append(to_ship_state(tr))
+    for s in states[:1200]:
+        ident.update(s)
+    assert ident.usable
+    return ident, states
+
+
+def test_a_warm_start_failing_its_first_check_is_dropped(trained):
+    ident, states = trained
+    d = ident.to_dict()
+    ns = len(ident.states)
+    for est in d["lateral"]:               # the saved model steers the wrong way, and is sure of it
+        est["theta"][ns] *= -1.0
+        est["P"] = [[x * 1e-9 for x in row] for row in est["P"]]
+    w = Identifier.from_dict(d, ident.cfg, vessel="v")
+    assert w.warm_start.startswith("accepted")
+    t0 = states[1200].t_s
+    for s in states[1200:]:
+        w.update(dataclasses.replace(s, t_s=s.t_s - t0))
+        if not w.warm_start.startswith("accepted"):
+            break
+    assert w.warm_start.startswith("dropped: first check skill"), w.warm_start
+    assert not w.usable and "warm start dropped" in w.snapshot().status
+
+
+def test_a_diverged_prediction_makes_the_model_unusable_and_unsaveable(trained):
+    ident, states = trained
+    w = Identifier.from_dict(ident.to_dict(), ident.cfg, vessel="v")
+    for s in states[1200:1700]:
+        w.update(s)
+    assert w.usable and not w.not_saveable
+    w.reject("model path diverged at +30 s: roll 95 deg beyond 19.0")
+    assert not w.usable and w.not_saveable.startswith("model path diverged")
+    assert "diverged predictions 1" in w.snapshot().status
+
+
+def test_predictor_publishes_the_fallback_for_a_diverging_model(trained):
+    ident, states = trained
+    m = ident.snapshot()
+    bad = dataclasses.replace(m, A_p=m.A_p * 0 + 50.0)          # grows without bound
+    pr = Predictor()
+    for s in states[:200]:
+        pr.observe(s)
+    p = pr.predict(states[200], bad)
+    assert p.model == "ctrv" and not p.model_usable and pr.n_diverged == 1
+    assert pr.fault.startswith("model path diverged at +")
+    ok = pr.predict(states[200], m)
+    assert ok.model == "model" and pr.fault == ""
+
+
+def test_absurd_states_are_refused_and_counted():
+    ident = Identifier(IdentConfig())
+    names = ("u_mps", "v_mps", "p_radps", "r_radps", "phi_rad", "delta_rad")
+    for k in range(20):
+        ident.update(ShipState(t_s=0.2 * k, u_mps=7.0, v_mps=0.0, p_radps=0.0, r_radps=5.0,
+                               phi_rad=0.0, delta_rad=0.0, valid=frozenset(names)))
+    assert ident.n_absurd == 20 and ident.n_updates == 0
