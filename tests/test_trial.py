@@ -84,3 +84,15 @@ def test_trial_request_over_mavlink_is_parsed_and_checked():
         parse_trial_command(_cmd(p1=math.nan, p2=math.nan), 191, 35.0)   # no order at all
     with pytest.raises(ValueError):
         parse_trial_command(_cmd(p3=-5.0), 191, 35.0)
+
+
+def test_status_line_shows_corridor_and_rudder_advice():
+    import dataclasses
+    from types import SimpleNamespace
+
+    from companion.app.live import status_text
+    p = dataclasses.replace(identified().instants[0].prediction, rudder_adv_port_deg=12.0, rudder_adv_stbd_deg=-1.0)
+    no_current = SimpleNamespace(estimate=SimpleNamespace(valid=False))
+    pipe = SimpleNamespace(last_prediction=p, model=None, current=no_current, sway_source="log")
+    text = status_text(pipe, {"nmea": 10.0})
+    assert f"+-{p.cross_hw_m[-1]:.0f} m across" in text and "rudder max P 12 S -1 deg" in text

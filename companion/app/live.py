@@ -116,6 +116,10 @@ def status_text(pipe: Pipeline, rates: dict[str, float]) -> str:
         parts.append(f"pred {p.model}{'' if p.valid else ' (invalid)'} end hdg {p.end_heading_deg:.0f}"
                      if end else "pred -")
         parts.append(f"roll max P {p.max_roll_port_deg:.1f} S {p.max_roll_stbd_deg:.1f} deg")
+        if p.cross_hw_m:   # the corridor at the horizon (companion.predict.corridor)
+            parts.append(f"{100 * p.corridor_p:.0f}% +-{p.cross_hw_m[-1]:.0f} m across")
+        if p.rudder_adv_port_deg == p.rudder_adv_port_deg:   # roll-limited rudder advice is on
+            parts.append(f"rudder max P {p.rudder_adv_port_deg:.0f} S {p.rudder_adv_stbd_deg:.0f} deg")
     if cur.valid:
         parts.append(f"current {cur.set_deg:.0f}/{cur.drift_kn:.2f} kn ({cur.mode})")
     parts.append(f"sway {pipe.sway_source}")
