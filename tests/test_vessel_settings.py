@@ -185,3 +185,56 @@ def test_small_craft_over_mavlink_is_not_gated_out():
     assert any(abs(s.shafts_rpm[0] - s.shafts_rpm[1]) > 100.0 for s in states)
     big, _, _ = run(175.0, 7.0)
     assert sum(big.prefilter.rejected.values()) > 20
+
+
+class _FakeLinks:
+    """LiveLinks' interface: one autopilot link that delivers queued items once."""
+
+    def __init__(self, items):
+        self.items = list(items)
+        self.autopilot = object()
+        self.to_autopilot, self.to_outputs = [], []
+
+    def wait(self, timeout_s):
+        out, self.items = self.items, []
+        return out
+
+    def send_autopilot(self, pkt):
+        self.to_autopilot.append(pkt)
+
+    def send_outputs(self, pkt):
+        self.to_outputs.append(pkt)
+
+    def send_nmea(self, lines):
+        pass
+
+
+@pytest.mark.parametrize("links_sysid", [0, 42])
+def test_rate_requests_go_to_the_vehicle_whatever_links_sysid(tmp_path, links_sysid):
+    from companion.app.live import LiveSession, StatusLine
+    from companion.app.live_links import Input
+    from companion.engine.sinks import Sinks
+    from companion.io.recording import Recorder
+
+    cfg = Config()
+    cfg.links.sysid = links_sysid
+    veh = make_mav(7, 1)
+    hb = mavlink.MAVLink(None).decode(bytearray(veh.heartbeat_encode(
+        mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4).pack(veh)))
+    links = _FakeLinks([Input(100.0, "mavlink", 0, hb)])
+    sysid = links_sysid or 1
+    session = LiveSession(cfg, Pipeline(cfg), links, Sinks(cfg.outputs, sysid=sysid),
+                          Recorder(None, None, sysid=sysid), tmp_path / "m.json", StatusLine(True),
+                          clock=lambda: 100.0)
+    session.step()
+    parser = mavlink.MAVLink(None)
+    sent = [m for p in links.to_autopilot for m in (parser.parse_buffer(p) or [])]
+    cmds = [m for m in sent if m.get_type() == "COMMAND_LONG"]
+    assert len(cmds) == 7 and all(m.target_system == 7 for m in cmds)
+    assert {m.command for m in cmds} == {mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
+    params = [m for m in sent if m.get_type() == "PARAM_REQUEST_READ"]
+    assert sorted(m.param_id for m in params) == ["SERVO1_FUNCTION", "SERVO2_FUNCTION",
+                                                  "SERVO3_FUNCTION", "SERVO4_FUNCTION"]
+    assert {m.get_srcSystem() for m in cmds} == {links_sysid or 7}   # ours: as configured, else the vehicle's
+    to_gcs = [m.get_type() for p in links.to_outputs for m in (parser.parse_buffer(p) or [])]
+    assert "HEARTBEAT" in to_gcs and not {"COMMAND_LONG", "PARAM_REQUEST_READ"} & set(to_gcs)
