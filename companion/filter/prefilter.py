@@ -16,7 +16,13 @@ Every update is gated by its normalised innovation squared against chi2(dof, gat
 rejections that persist for ``gate_reset_s`` re-initialise the filter on the measurement
 (the sensor really moved, or our state was wrong). Rudders, shaft speeds, orders, wind and
 current are held (last value) with staleness checks. Multi-rudder / multi-shaft
-superposition per docs/design.md sec. 2 (eq. 2.1, 2.2).
+superposition per docs/design.md sec. 2 (eq. 2.1, 2.2). A rudder known only by its order (an
+autopilot's steering servo) is turned into an angle by a steering-gear model.
+
+Any ship (docs/design.md sec. 3b): the process noise, rate validity, speed thresholds and the
+steering-gear figures follow the ship's L and U0 (``SCALED``, ``PreFilterConfig.resolved``);
+measurement noise figures are the sensors' own and act as floors, the actual noise being
+learned from the innovations (``_Chain.update``).
 
 Time: ``add(m)`` only validates and buffers; ``poll(t_now_s)`` processes buffered
 measurements in time order up to each grid instant k*h and emits the state there, for every
