@@ -171,7 +171,7 @@ def test_mavlink_only_sitl_zigzag_identifies_with_the_observer():
     med = float(np.median(err)) if err else math.inf
     figures = (f"model published on {share:.0%} of instants after 12 L/U0; {changes} usable changes in "
                f"{run_nd:.0f} L/U0; 120 s median end-point error {med:.1f} m = {med / L_M:.3f} L "
-               f"({len(err)} scored); max roll published {max(m for *_, m in r['preds']):.1f} deg, "
+               f"({len(err)} scored); max roll published {max(m for _, ok, m in preds if ok):.1f} deg, "
                f"true {r['roll_max_deg']:.1f} deg; wall {r['wall_s']:.0f} s")
     print(figures)
     assert share >= 0.8, figures
@@ -183,11 +183,12 @@ def test_mavlink_only_sitl_zigzag_identifies_with_the_observer():
     assert pipe.prefilter.status()["rudder"] == "order"
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured: the first identified model, published from 41 s (1.6 L/U0), predicts max roll "
-    "up to 17 deg for about 10 s while the ship never heels beyond 5.5 deg; a physical-bounds "
-    "guard on a young model belongs to the identification (companion/ident)"))
 def test_mavlink_only_sitl_never_publishes_twice_the_largest_roll():
+    """Over the whole run (a young model included): a published max roll is either within
+    twice the largest roll the ship reached, or unknown (NaN: the prediction left the ship's
+    envelope, companion/predict); after the warm-up it is always known."""
     r = run()
-    worst = max((m for _, ok, m in r["preds"] if ok), default=0.0)
-    assert worst <= 2.0 * r["roll_max_deg"], (worst, r["roll_max_deg"])
+    published = [(t, m) for t, ok, m in r["preds"] if ok]
+    known = [m for _, m in published if math.isfinite(m)]
+    assert known and max(known) <= 2.0 * r["roll_max_deg"], (max(known), r["roll_max_deg"])
+    assert all(math.isfinite(m) for t, m in published if t >= WARMUP_S)
