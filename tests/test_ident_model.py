@@ -147,3 +147,28 @@ def test_warm_start_from_another_vessel_or_an_old_file_is_refused(ident):
     old.pop("structure")
     assert "version" in Identifier.from_dict(old, ident.cfg).warm_start
     assert Identifier.from_dict({"garbage": 1}, ident.cfg).warm_start.startswith("refused")
+
+
+def test_structure_follows_the_sensors_down_and_up():
+    """No roll sensor: the default sway-roll-yaw runs sway-yaw after structure_switch_LU and
+    says why; the roll sensor back, it moves up again; a saved sway-yaw warm-starts sway-yaw."""
+    sim = Simulator(SimConfig(rudder_limit_deg=20), get_scenario("zigzag10"))
+    cfg = IdentConfig(structure_switch_LU=1.0)        # 25 s for the containership
+    ident = Identifier(cfg, vessel="v")
+    states = []
+    for k in range(4000):
+        tr = sim.step()
+        if k % 2 == 0:
+            states.append(to_ship_state(tr))
+    no_roll = [dataclasses.replace(s, valid=s.valid - {"p_radps", "phi_rad"}) for s in states[:1000]]
+    for s in no_roll:
+        ident.update(s)
+    m = ident.snapshot()
+    assert m.kind == "sway_yaw" and ident.n_updates > 700 and ident.n_restructures == 1
+    assert m.status.startswith("sway_yaw (no roll sensor)")
+    saved = ident.to_dict()
+    for s in states[1000:]:
+        ident.update(s)
+    assert ident.snapshot().kind == "sway_roll_yaw" and ident.n_restructures == 2
+    w = Identifier.from_dict(saved, cfg, vessel="v")
+    assert w.warm_start.startswith("accepted") and w.snapshot().kind == "sway_yaw"

@@ -73,6 +73,7 @@ class Pipeline:
         self.predictor = Predictor(dataclasses.replace(cfg.predict, length_m=ship.length_m,
                                                        u0_mps=ship.u0_mps))
         self._model_said = ""        # the last model reason told as a status event
+        self._structure_said = ""    # the last model structure told
         self.trust = TrustStage(cfg.corridor, cfg.predict, ship.length_m)   # corridor, advice, trials
         self.model = None
         self.last_state: ShipState | None = None
@@ -210,6 +211,13 @@ class Pipeline:
                 self.last_prediction = p
                 self.n_predictions += 1
                 ev.append(Event("prediction", s.t_s, p))
+            if self.model.kind != self._structure_said:
+                # the structure the sensors support (companion.ident.identify): told when it changes
+                first = not self._structure_said
+                self._structure_said = self.model.kind
+                if not first or self.ident.structure_reason != "configured":
+                    ev.append(Event("status", s.t_s, (f"MODEL: {self.model.kind} ({self.ident.structure_reason})",
+                                                      False)))
             said = "usable" if self.model.usable else "not usable"
             if said != self._model_said and (self.model.usable or self._model_said):
                 # told when usability changes (at most once per dwell, companion.ident.skill)

@@ -77,6 +77,7 @@ the superposed inputs (eq. 2.1, 2.2), so nothing else is needed here.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -150,6 +151,7 @@ class IdentConfig:
     usable_min_change: float = 0.01  # prime-I RMS change (all outputs) a window needs to be judged
     usable_max_growth_1ps: float = 0.01   # a mode growing faster than this is not usable
     usable_dwell_LU: float = 10.0    # at most one skill-driven usable/not-usable change per this many L/U0
+    structure_switch_LU: float = 4.0  # the sensors support another structure for this long (L/U0) -> switch
 
     def __post_init__(self) -> None:
         if self.model not in STRUCTURES:
@@ -233,9 +235,15 @@ class Identifier:
     warm start whose first judged skill check fails is dropped (``warm_start`` says why).
     """
 
-    def __init__(self, cfg: IdentConfig | None = None, vessel: str = "") -> None:
+    def __init__(self, cfg: IdentConfig | None = None, vessel: str = "", richest: str = "") -> None:
         self.cfg = cfg = cfg if cfg is not None else IdentConfig()
         self.vessel = vessel
+        # structure by sensors: the configured model is the richest one tried; without its
+        # inputs (no roll sensor, no sway) the identifier runs the richest one they support
+        self.richest = richest or cfg.model
+        self.structure_reason = "configured" if cfg.model == self.richest else ""
+        self._want = ""
+        self._want_since = math.nan
         self.structure = st = cfg.structure()
         self.outputs, self.states = st.outputs, st.states
         self.terms = st.terms
@@ -269,6 +277,7 @@ class Identifier:
         self.n_absurd = 0
         self.n_numeric = 0
         self.n_rejected = 0          # predictions the predictor refused to publish (diverged)
+        self.n_restructures = 0
         self.not_saveable = ""       # why this model must not be saved ("" = it may be)
         self._judged = 0             # skill checks that judged the model
         self._conv = ConvergenceTracker(cfg.converge_window_s, cfg.converge_tol, cfg.min_converge_s)
@@ -331,7 +340,47 @@ class Identifier:
         self._latch.clear(self.t_s, f"warm start dropped: {why}")
         self.warm_start = f"dropped: {why}"
 
+    def _supported(self, state: ShipState) -> tuple[str, str]:
+        """The richest structure (up to ``richest``) the state's valid inputs support, and why."""
+        order = list(STRUCTURES)            # yaw, sway_yaw, sway_roll_yaw: poorest first
+        top = order.index(self.richest)
+        roll = state.ok("p_radps", "phi_rad") and math.isfinite(state.p_radps + state.phi_rad)
+        sway = state.ok("v_mps") and math.isfinite(state.v_mps)
+        if top >= 2 and roll and sway:
+            return "sway_roll_yaw", "roll and sway measured"
+        if top >= 1 and sway:
+            return "sway_yaw", "no roll sensor" if top >= 2 else "configured"
+        return "yaw", "no sway (log or observer)" if top >= 1 else "configured"
+
+    def _select_structure(self, state: ShipState) -> None:
+        """Switch structure once the sensors have supported another one for
+        ``structure_switch_LU`` (moves down when a sensor goes, up when it comes back)."""
+        if not (state.ok("u_mps", "r_radps", "delta_rad") and math.isfinite(state.t_s)):
+            return
+        kind, why = self._supported(state)
+        if kind == self.cfg.model:
+            self._want = ""
+            return
+        if kind != self._want:
+            self._want, self._want_since = kind, state.t_s
+            return
+        cfg = self.cfg
+        if state.t_s - self._want_since >= cfg.structure_switch_LU * cfg.length_m / cfg.u0_mps:
+            self.restructure(kind, why)
+
+    def restructure(self, kind: str, why: str) -> None:
+        """Run structure ``kind`` from now on (fresh estimators; the counters carry on)."""
+        keep = {k: getattr(self, k) for k in ("n_states", "n_invalid", "n_gaps", "n_absurd", "n_numeric",
+                                               "n_rejected", "n_restructures", "not_saveable",
+                                               "warm_start", "t_s")}
+        fresh = type(self)(dataclasses.replace(self.cfg, model=kind), self.vessel, self.richest)
+        self.__dict__.update(fresh.__dict__)
+        self.__dict__.update(keep)
+        self.structure_reason = why
+        self.n_restructures += 1
+
     def _update(self, state: ShipState) -> bool:
+        self._select_structure(state)
         self.n_states += 1
         cfg = self.cfg
         vals = [getattr(state, n) for n in self._need_t]
@@ -625,6 +674,7 @@ class Identifier:
         head = "converged" if conv else ("identifying" if self.n_updates else "no data")
         if usable and not conv:
             head = "usable (adapting)"
+        head = f"{cfg.model} ({self.structure_reason}), {head}" if self.structure_reason != "configured" else head
         status = f"{head} ({self.reason}); updates {self.n_updates}, invalid {self.n_invalid}" \
                  f", gaps {self.n_gaps}, resets {sum(e.n_resets for e in self.est)}, divergences {n_div}"
         for n, what in ((self.n_absurd, "absurd states"), (self.n_numeric, "numeric faults"),

@@ -10,11 +10,13 @@ line ("refused: ...").
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, fields
 from typing import TYPE_CHECKING
 
 from companion.ident.els import MisoEstimator
+from companion.ident.model import STRUCTURES
 
 if TYPE_CHECKING:
     from companion.ident.identify import IdentConfig, Identifier
@@ -74,6 +76,14 @@ def identifier_from_dict(cls, d: dict, cfg: IdentConfig | None, vessel: str) -> 
         stored = d.get("cfg", {}) if isinstance(d, dict) else {}
         cfg = IdentConfig(**{k: v for k, v in stored.items() if k in known})
     ident = cls(cfg, vessel=vessel)
+    # a model saved while the sensors supported a poorer structure (no roll sensor) warm-starts
+    # that structure; the identifier moves up when the sensors allow
+    st = d.get("structure") if isinstance(d, dict) else None
+    stored = st.get("kind") if isinstance(st, dict) else None
+    order = list(STRUCTURES)
+    if stored in order and stored != cfg.model and order.index(stored) < order.index(cfg.model):
+        ident = cls(dataclasses.replace(cfg, model=stored), vessel=vessel, richest=cfg.model)
+        ident.structure_reason = "as saved"
     why = mismatch(d, ident, vessel)
     if why:
         ident.warm_start = f"refused: {why}"
