@@ -667,7 +667,8 @@ class Corridor:
             ivs.append((lo, hi))
         if not known:
             ivs = [(math.nan, math.nan), (math.nan, math.nan)]
-        return CorridorResult(p, t_off, k * f * a, k * f * x, a, x, f, ivs[0], ivs[1], known)
+        with np.errstate(over="ignore", invalid="ignore"):   # an unbounded spread stays +inf
+            return CorridorResult(p, t_off, k * f * a, k * f * x, a, x, f, ivs[0], ivs[1], known)
 
     def attach(self, pred, state, model, ident, current, rudder_rate_radps: float):
         """The prediction with corridor fields (only for the identified model: the baselines'
