@@ -23,7 +23,6 @@ import struct
 import time
 
 import numpy as np
-import pytest
 
 from companion.app.config import Config
 from companion.app.live import REQUESTED_MESSAGES, interval_request
