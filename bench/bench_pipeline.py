@@ -33,6 +33,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from companion.app.config import Config  # noqa: E402
+from companion.core.events import PredictionEvent, StateEvent  # noqa: E402
 from companion.core.mav import make_mav, mavlink  # noqa: E402
 from companion.engine.pipeline import Pipeline  # noqa: E402
 from companion.engine.sinks import Sinks  # noqa: E402
@@ -229,12 +230,13 @@ def run(hours: float, scenario: str = "zigzag20", tlog_path: Path | None = None,
             c1 = clock()
             t_pipe += c1 - c0
             if ev:
-                kinds = {e.kind for e in ev}
-                if "state" in kinds:
-                    n_states += sum(e.kind == "state" for e in ev)
+                k_states = sum(isinstance(e, StateEvent) for e in ev)
+                k_pred = sum(isinstance(e, PredictionEvent) for e in ev)
+                if k_states:
+                    n_states += k_states
                     lat_state.append(c1 - c0)
-                if "prediction" in kinds:
-                    n_pred += sum(e.kind == "prediction" for e in ev)
+                if k_pred:
+                    n_pred += k_pred
                     lat_pred.append(c1 - c0)
         if growth and snap0 is None and bridge.t_s >= t_end / 6.0:
             gc.collect()

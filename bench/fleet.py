@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from companion.app.config import Config, ShipConfig  # noqa: E402
+from companion.core.events import PredictionEvent, StateEvent  # noqa: E402
 from companion.engine.pipeline import Pipeline  # noqa: E402
 from companion.predict.predictor import Predictor  # noqa: E402
 from sim_bridge.io.bridge import Bridge  # noqa: E402
@@ -138,11 +139,11 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
             died = f"{type(e).__name__}: {e} at t = {sim.truth.t_s:.1f} s ({sim.truth.t_s / T:.1f} L/U0)"
             break
         for ev in events:
-            if ev.kind == "state":
-                last_state = ev.payload
-                bench_pred.observe(ev.payload)
-            elif ev.kind == "prediction":
-                p = ev.payload
+            if isinstance(ev, StateEvent):
+                last_state = ev.state
+                bench_pred.observe(ev.state)
+            elif isinstance(ev, PredictionEvent):
+                p = ev.prediction
                 if p.valid:
                     max_roll_pub = max(max_roll_pub, p.max_roll_port_deg, p.max_roll_stbd_deg)
                 t = p.t - EPOCH

@@ -3,6 +3,7 @@ inputs are told within 2 s even when nothing more arrives, and the clock ticks t
 say so are recorded in the tlog so its replay gives the same events."""
 
 from companion.app.config import Config
+from companion.core.events import PredictionEvent, StatusEvent
 from companion.engine.pipeline import Pipeline
 from companion.io.recording import Recorder
 from companion.io.replay import iter_records
@@ -41,13 +42,13 @@ def _run_then_silence(tlog_path, feed_s=20.0, silence_s=4.0):
 
 def test_silence_is_reported_within_2_s_and_replays_identically(tmp_path):
     events, t_last = _run_then_silence(tmp_path / "s.tlog")
-    preds = [e for e in events if e.kind == "prediction"]
-    lost = [e for e in events if e.kind == "status" and "lost" in e.payload[0]]
+    preds = [e for e in events if isinstance(e, PredictionEvent)]
+    lost = [e for e in events if isinstance(e, StatusEvent) and "lost" in e.text]
     assert len(preds) >= 15                       # it was predicting while fed
-    assert lost and lost[0].payload[1] is True    # a warning ...
-    assert "heading" in lost[0].payload[0]
+    assert lost and lost[0].warning is True       # a warning ...
+    assert "heading" in lost[0].text
     assert 0.0 < lost[0].t_s - t_last <= 2.0      # ... within 2 s of the last input
-    assert not [e for e in events if e.kind == "prediction" and e.t_s > lost[0].t_s]
+    assert not [e for e in events if isinstance(e, PredictionEvent) and e.t_s > lost[0].t_s]
 
     # replay of the tlog, ticks included, gives the same events
     pipe = Pipeline(Config())
@@ -58,5 +59,5 @@ def test_silence_is_reported_within_2_s_and_replays_identically(tmp_path):
         again += pipe.advance(r.t_s) if r.kind == "tick" else pipe.feed_nmea(r.payload, r.t_s, r.source,
                                                                             t_is_source=True)
     assert kinds == {"nmea", "tick"}
-    assert [(e.kind, e.t_s) for e in again] == [(e.kind, e.t_s) for e in events]
-    assert [e.payload for e in again if e.kind == "status"] == [e.payload for e in events if e.kind == "status"]
+    assert [(type(e), e.t_s) for e in again] == [(type(e), e.t_s) for e in events]
+    assert [e for e in again if isinstance(e, StatusEvent)] == [e for e in events if isinstance(e, StatusEvent)]

@@ -15,10 +15,11 @@ from companion.core.mav import make_mav, mavlink
 from companion.core.state import ShipState
 from companion.filter.prefilter import PreFilter
 from companion.formats.nmea_log import nmea_checksum
+from companion.formats.states_csv import write_states_csv
 from companion.inputs.mavlink import MavlinkDecoder
 from companion.inputs.nmea import NmeaParser
 from companion.io.recording import Recorder
-from companion.io.replay import ReplayError, iter_records, write_states_csv
+from companion.io.replay import ReplayError, iter_records
 
 FIX = Path(__file__).resolve().parent / "fixtures" / "nmea"
 REAL = Path(__file__).resolve().parent / "fixtures" / "real-nmea"

@@ -26,6 +26,7 @@ import numpy as np
 
 from companion.app.config import Config
 from companion.app.live import REQUESTED_MESSAGES, interval_request
+from companion.core.events import PredictionEvent
 from companion.core.geo import LocalFrame
 from companion.core.mav import make_mav, mavlink
 from companion.engine.pipeline import Pipeline
@@ -131,9 +132,9 @@ def run():
         for pkt in packets:
             for msg in _parse(from_sitl, pkt):
                 for ev in pipe.feed_mavlink(msg, EPOCH_S + core.t_s):
-                    if ev.kind != "prediction":
+                    if not isinstance(ev, PredictionEvent):
                         continue
-                    p = ev.payload
+                    p = ev.prediction
                     t_phys = p.t - EPOCH_S
                     preds.append((t_phys, p.model == "model" and p.valid,
                                   max(p.max_roll_port_deg, p.max_roll_stbd_deg)))

@@ -9,6 +9,7 @@ import math
 import pytest
 
 from companion.app.config import Config, ShipConfig, vessel_identity
+from companion.core.events import StateEvent, StatusEvent
 from companion.core.mav import make_mav, mavlink
 from companion.core.measurements import Kind
 from companion.core.scale import ShipScale
@@ -71,9 +72,9 @@ def test_sway_from_the_doppler_log_while_seen_then_from_the_observer():
     said, sources = [], []
     for t, line in _nmea_states(with_vbw_until_s=60.0):
         for e in pipe.feed_nmea(line, t):
-            if e.kind == "status" and "sway" in e.payload[0]:
-                said.append((e.t_s, e.payload[0]))
-            if e.kind == "state":
+            if isinstance(e, StatusEvent) and "sway" in e.text:
+                said.append((e.t_s, e.text))
+            if isinstance(e, StateEvent):
                 sources.append((e.t_s, pipe.sway_source, pipe.current.estimate.mode))
     assert [text for _, text in said] == ["PRED: sway from the Doppler log",
                                           "PRED: no transverse log, sway from the observer"]
@@ -172,8 +173,8 @@ def test_small_craft_over_mavlink_is_not_gated_out():
             for pkt in emu.step(s.t_s, s):
                 for msg in parser.parse_buffer(pkt) or []:
                     events += pipe.feed_mavlink(msg, s.t_s)
-        states = [e.payload for e in events if e.kind == "state"]
-        return pipe, states, [e for e in events if e.kind == "status" and "lost" in e.payload[0]]
+        states = [e.state for e in events if isinstance(e, StateEvent)]
+        return pipe, states, [e for e in events if isinstance(e, StatusEvent) and "lost" in e.text]
 
     pipe, states, lost = run(sp.length_m, sp.u0_mps)
     assert len(states) > 150 and not lost

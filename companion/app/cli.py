@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from companion.app.configload import ConfigError
+from companion.eval import PlotsUnavailable
 
 PROG = "companion"
 
@@ -75,10 +76,13 @@ def cmd_replay(args) -> int:
     except ReplayError as e:
         print(f"{PROG} replay: {e}", file=sys.stderr)
         return 2
+    skipped = f" ({r['tlog_bad']} corrupt tlog bytes skipped)" if r["tlog_bad"] else ""
     if r["records"] == 0:
-        print(f"{PROG} replay: no records in {', '.join(args.logs)}: give a .tlog or an NMEA log "
+        print(f"{PROG} replay: no records in {', '.join(args.logs)}{skipped}: give a .tlog or an NMEA log "
               "(TAG-block, Signal K or bare NMEA)", file=sys.stderr)
         return 2
+    if skipped:
+        print(f"{PROG} replay: {skipped.strip(' ()')}", file=sys.stderr)
     if not args.quiet:
         st = r["status"]
         print(f"replayed {r['records']} records ({r['log_s']:.0f} s of log) in {r['wall_s']:.1f} s: "
@@ -223,6 +227,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except ConfigError as e:
         print(f"{PROG}: config error: {e}", file=sys.stderr)
+        return 2
+    except PlotsUnavailable as e:  # matplotlib missing: the extra to install, in one line
+        print(f"{PROG}: {e}", file=sys.stderr)
         return 2
     except json.JSONDecodeError as e:
         print(f"{PROG}: not a valid JSON file ({e})", file=sys.stderr)

@@ -61,6 +61,11 @@ class LinksConfig:
     # clock (NMEA TAG-block c: times, MAVLink time_boot_ms via SYSTEM_TIME), for a simulator
     # running faster than real time or a multiplexer that stamps its lines.
     clock: str = "receive"
+    # MAVLink 2 signing (ArduPilot can require it): a file with the key as 64 hex digits or a
+    # passphrase (MAVProxy "signing setup"); "" for none. Unsigned input is then refused
+    # unless signing_allow_unsigned.
+    signing_key_file: str = ""
+    signing_allow_unsigned: bool = False
 
     def __post_init__(self) -> None:
         if self.clock not in ("receive", "source"):
@@ -78,7 +83,11 @@ class OutputsConfig:
     model_file: str = ""           # identified model for warm start ("" = default per ship name)
     predict_rate_hz: float = 1.0
     params_every_s: float = 1.0
-    status_every_s: float = 1.0
+    status_every_s: float = 1.0    # the live status line and input rates (run)
+
+    def __post_init__(self) -> None:
+        if not 0.1 <= self.status_every_s <= 3600.0:
+            raise ValueError(f"outputs.status_every_s must be 0.1..3600 s, got {self.status_every_s!r}")
 
 
 @dataclass

@@ -32,6 +32,7 @@ def _free_port(kind=socket.SOCK_STREAM) -> int:
 def run_demo(out_dir: Path, duration_s: float = 720.0, speedup: float = 25.0,
              scenario: str = "thesis", quiet: bool = False) -> int:
     from companion.app.live import run_live
+    from companion.eval import PlotsUnavailable
     from companion.eval.plots import plot_params
     from companion.eval.report import plot_predictions
     from companion.eval.scoring import format_score, score
@@ -81,8 +82,12 @@ def run_demo(out_dir: Path, duration_s: float = 720.0, speedup: float = 25.0,
     sc = score(files["pred"], files["held"], files["truth"], epoch_s=EPOCH, warmup_s=min(300.0, duration_s / 2))
     text = format_score(sc)
     (out_dir / "accuracy.txt").write_text(text + "\n")
-    pngs = plot_params(files["params"], out_dir / "plots")
-    pngs += plot_predictions(files["pred"], out_dir / "plots", held_csv=files["held"], epoch_s=EPOCH)
+    try:
+        pngs = plot_params(files["params"], out_dir / "plots")
+        pngs += plot_predictions(files["pred"], out_dir / "plots", held_csv=files["held"], epoch_s=EPOCH)
+    except PlotsUnavailable as e:
+        print(f"demo: no plots ({e})", file=sys.stderr)
+        pngs = []
     print("\nPrediction accuracy against the held-order truth (end-point error, m):")
     print(text)
     print("\nFiles:")

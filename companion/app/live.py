@@ -28,7 +28,7 @@ from pathlib import Path
 from companion.app.config import vessel_identity
 from companion.app.live_links import Input, LiveLinks, check_urls
 from companion.app.scheduler import Scheduler
-from companion.core.mav import COMPANION_COMPID, make_mav, mavlink
+from companion.core.mav import COMPANION_COMPID, load_signing_key, make_mav, mavlink, setup_signing
 from companion.engine.pipeline import Pipeline
 from companion.engine.sinks import Sinks
 from companion.inputs.mavlink import SERVO_FUNCTION_PARAMS
@@ -41,6 +41,8 @@ log = logging.getLogger("companion")
 # Telemetry the companion needs at the estimator rate from an ArduPilot Rover (docs/protocols.md 5:
 # SITL streams everything at 1 Hz by default, far too slow for identification).
 TICK_AFTER_S = 1.0  # with no input for this long, advance the estimator clock every so often
+SILENT_LINK_S = 10.0  # an input link that has delivered nothing for this long is told about once
+LOSS_REPORT_S = 60.0  # losses (receive drops, queue full, bad signatures) told at most this often
 
 REQUESTED_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD",
                       "SERVO_OUTPUT_RAW", "RPM", "SYSTEM_TIME")
@@ -88,16 +90,15 @@ def load_model(path: Path) -> dict | None:
 
 
 class StatusLine:
-    """The one-line live status on the terminal (stderr), at most once a second."""
+    """The one-line live status on the terminal (stderr); the loop calls ``show`` every
+    ``outputs.status_every_s``."""
 
     def __init__(self, quiet: bool) -> None:
         self.quiet = quiet or not sys.stderr.isatty()
-        self.last = 0.0
 
-    def show(self, text: str, now: float, force: bool = False) -> None:
-        if self.quiet or (now - self.last < 1.0 and not force):
+    def show(self, text: str) -> None:
+        if self.quiet:
             return
-        self.last = now
         cols = 160
         print("\r" + text[:cols].ljust(cols), end="", file=sys.stderr, flush=True)
 
@@ -106,7 +107,8 @@ class StatusLine:
             print(file=sys.stderr)
 
 
-def status_text(pipe: Pipeline, rates: dict[str, float]) -> str:
+def status_text(pipe: Pipeline, rates: dict[str, float], losses: dict[str, int] | None = None) -> str:
+    """The status line: model, prediction, current, input rates and every loss counted."""
     p = pipe.last_prediction
     model = str(getattr(pipe.model, "status", "waiting")).split(";")[0]
     cur = pipe.current.estimate
@@ -124,9 +126,10 @@ def status_text(pipe: Pipeline, rates: dict[str, float]) -> str:
         parts.append(f"current {cur.set_deg:.0f}/{cur.drift_kn:.2f} kn ({cur.mode})")
     parts.append(f"sway {pipe.sway_source}")
     parts.append("in " + " ".join(f"{k} {v:.0f}/s" for k, v in rates.items()))
+    lost = {"no sender time": pipe.unclocked, **(losses or {})}
+    if any(lost.values()):
+        parts.append("lost " + " ".join(f"{k} {v}" for k, v in lost.items() if v))
     return " | ".join(parts)
-
-
 
 
 def interval_request(mav, target_sys: int, name: str, rate_hz: float):
@@ -143,7 +146,8 @@ class LiveSession:
     it, do what is due) so tests drive it with their own links and clock."""
 
     def __init__(self, cfg, pipe: Pipeline, links: LiveLinks, sinks: Sinks, recorder: Recorder,
-                 model_path: Path, status: StatusLine, clock: Callable[[], float] = time.time) -> None:
+                 model_path: Path, status: StatusLine, clock: Callable[[], float] = time.time,
+                 signing_key: bytes | None = None) -> None:
         self.cfg = cfg
         self.pipe = pipe
         self.links = links
@@ -153,13 +157,26 @@ class LiveSession:
         self.status = status
         self.clock = clock
         now = clock()
-        self.sched = Scheduler(now, source_clock=pipe.source_clock, tick_after_s=TICK_AFTER_S)
+        self.sched = Scheduler(now, source_clock=pipe.source_clock, tick_after_s=TICK_AFTER_S,
+                               status_s=cfg.outputs.status_every_s)
         self.counts = {"nmea": 0, "mavlink": 0}
         self.rates = {"nmea": 0.0, "mavlink": 0.0}
         self._last_counts = dict(self.counts)
         self._last_rate_s = now
         self.vehicle_sysid: int | None = None
-        self._mav_enc = make_mav(cfg.links.sysid or 1, COMPANION_COMPID)
+        self.signing_key = signing_key
+        self._mav_enc = self._encoder(cfg.links.sysid or 1)
+        self._t_start = now
+        self._silent_told: set[str] = set()
+        self._losses_told: dict[str, int] = {}
+        self._next_loss_report = now
+
+    def _encoder(self, sysid: int):
+        """Packs our commands (rate requests) as (sysid, COMPANION_COMPID), signed if asked."""
+        enc = make_mav(sysid, COMPANION_COMPID)
+        if self.signing_key is not None:
+            setup_signing(enc, self.signing_key)
+        return enc
 
     # -- sending ---------------------------------------------------------------------------
     def send(self, packets: list[bytes], t_log: float, autopilot_only: bool = False) -> None:
@@ -202,13 +219,13 @@ class LiveSession:
     def _follow_vehicle(self, now: float) -> None:
         veh = self.pipe.mavlink.vehicle
         if veh and veh.get("sysid") != self.vehicle_sysid:
-            self.vehicle_sysid = veh["sysid"]  # the rate requests' target, whatever links.sysid says
-            if not self.cfg.links.sysid:
+            self.vehicle_sysid = veh["sysid"]
+            if not self.cfg.links.sysid:  # speak as the vehicle's onboard computer
                 self.sinks.set_sysid(self.vehicle_sysid)
-                self._mav_enc = make_mav(self.vehicle_sysid, COMPANION_COMPID)
+                self._mav_enc = self._encoder(self.vehicle_sysid)
             log.info("vehicle: sysid %s type %s autopilot %s", self.vehicle_sysid, veh.get("type"),
                      veh.get("autopilot"))
-            self.sched.request_now(now)
+            self.sched.request_now(now)  # rate requests whatever links.sysid is
 
     # -- timers ----------------------------------------------------------------------------
     def _can_request(self) -> bool:
@@ -232,10 +249,32 @@ class LiveSession:
         if due.save:
             save_model(self.model_path, self.pipe)
         if due.status:
+            self._check_links(now)
             dt = now - self._last_rate_s
             self.rates = {k: (self.counts[k] - self._last_counts[k]) / dt for k in self.counts}
             self._last_counts, self._last_rate_s = dict(self.counts), now
-            self.status.show(status_text(self.pipe, self.rates), now)
+            self.status.show(status_text(self.pipe, self.rates, self.links.losses()))
+
+    def _check_links(self, now: float) -> None:
+        """Tell (log + STATUSTEXT, so also in the tlog) about an input link that never
+        delivered anything (an autopilot that connects and never sends) and new losses."""
+        for ln in self.links.inputs:
+            if (ln.last_rx_s is None and ln.name not in self._silent_told
+                    and now - self._t_start >= SILENT_LINK_S):
+                self._silent_told.add(ln.name)
+                state = "connected but " if ln.connected else ""
+                self.send(self.sinks.tell(f"LINK: {ln.name} {state}silent for {SILENT_LINK_S:.0f} s ({ln.url})"),
+                          quantise_time(now))
+        if now < self._next_loss_report:
+            return
+        lost = self.links.losses()
+        new = {k: v - self._losses_told.get(k, 0) for k, v in lost.items()
+               if k != "send_dropped_bytes" and v > self._losses_told.get(k, 0)}
+        if new:
+            self._losses_told = dict(lost)
+            self._next_loss_report = now + LOSS_REPORT_S
+            self.send(self.sinks.tell("LINK: lost " + " ".join(f"{k} {v}" for k, v in new.items())),
+                      quantise_time(now))
 
     # -- the loop --------------------------------------------------------------------------
     def step(self) -> None:
@@ -263,11 +302,11 @@ class LiveSession:
             self.step()
 
 
-def _open_outputs(cfg, sysid: int):
+def _open_outputs(cfg, sysid: int, signing_key: bytes | None):
     """Sinks and recorder, or a one-line reason they cannot be opened."""
     sinks = None
     try:
-        sinks = Sinks(cfg.outputs, sysid=sysid)
+        sinks = Sinks(cfg.outputs, sysid=sysid, signing_key=signing_key)
         return sinks, Recorder(cfg.outputs.tlog or None, cfg.outputs.nmea_capture or None, sysid=sysid), None
     except OSError as e:
         if sinks is not None:
@@ -293,13 +332,19 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     stderr, nothing started), 1 for an internal error (logged, state still saved)."""
     stop = stop or threading.Event()
     err = check_urls(cfg)
+    key = None
+    if not err and cfg.links.signing_key_file:
+        try:
+            key = load_signing_key(cfg.links.signing_key_file)
+        except ValueError as e:
+            err = str(e)
     sysid = cfg.links.sysid or 1
-    sinks, recorder, err = (None, None, err) if err else _open_outputs(cfg, sysid)
+    sinks, recorder, err = (None, None, err) if err else _open_outputs(cfg, sysid, key)
     if err:
         print(f"companion run: {err}", file=sys.stderr)
         return 2
     try:
-        links = LiveLinks(cfg)
+        links = LiveLinks(cfg, signing_key=key)
     except (LinkUrlError, ValueError, OSError) as e:
         print(f"companion run: {e}", file=sys.stderr)
         sinks.close()
@@ -310,7 +355,7 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     model_path = (Path(out.model_file) if out.model_file else
                   default_model_file(vessel_identity(cfg, cfg.links.sysid or cfg.mavlink_in.vehicle_sysid)))
     pipe = _make_pipeline(cfg, model_path, fresh)
-    session = LiveSession(cfg, pipe, links, sinks, recorder, model_path, StatusLine(quiet))
+    session = LiveSession(cfg, pipe, links, sinks, recorder, model_path, StatusLine(quiet), signing_key=key)
     old_term = None
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, lambda _s, _f: stop.set())
@@ -330,11 +375,10 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
         recorder.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
-    lost = links.losses()
+    lost = {"without sender time": pipe.unclocked, **links.losses()}
     log.info("companion: %d NMEA lines, %d MAVLink messages, %d states, %d predictions%s; %s",
              session.counts["nmea"], session.counts["mavlink"], pipe.n_states, pipe.n_predictions,
-             f", {lost['send_dropped_bytes']} bytes not sent (output down or stuck)"
-             if lost["send_dropped_bytes"] else "",
+             "".join(f", {k} {v}" for k, v in lost.items() if v),
              f"model saved to {model_path}" if saved else "model not saved (nothing identified)")
     return rc
 

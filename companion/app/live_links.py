@@ -50,7 +50,7 @@ class LiveLinks:
     """All links of a live run. ``wait(timeout_s)`` blocks until input arrives (or the
     timeout) and returns it sorted by receive time (ties keep link order)."""
 
-    def __init__(self, cfg, clock: Callable[[], float] = time.time) -> None:
+    def __init__(self, cfg, clock: Callable[[], float] = time.time, signing_key: bytes | None = None) -> None:
         self.inbox = Inbox()
         self.inputs: list[InputLink] = []
         self.autopilot: InputLink | None = None
@@ -61,7 +61,8 @@ class LiveLinks:
             for k, url in enumerate(cfg.links.nmea):
                 self._add_input(url, "nmea", f"nmea{k}", k, clock)
             if cfg.links.mavlink:
-                self.autopilot = self._add_input(cfg.links.mavlink, "mavlink", "mav", 0, clock)
+                self.autopilot = self._add_input(cfg.links.mavlink, "mavlink", "mav", 0, clock, signing_key,
+                                                 cfg.links.signing_allow_unsigned)
             for k, url in enumerate(cfg.links.out):
                 # read as MAVLink onto the inbox, routed as "gcs": of a ground station's
                 # messages only a trial-manoeuvre request is an input (companion.predict.trial)
@@ -77,8 +78,10 @@ class LiveLinks:
             self.stop()
             raise
 
-    def _add_input(self, url: str, kind: str, name: str, source_index: int, clock) -> InputLink:
-        link = open_input(url, kind, name=name, index=len(self.inputs), inbox=self.inbox, clock=clock)
+    def _add_input(self, url: str, kind: str, name: str, source_index: int, clock,
+                   signing_key: bytes | None = None, allow_unsigned: bool = False) -> InputLink:
+        link = open_input(url, kind, name=name, index=len(self.inputs), inbox=self.inbox, clock=clock,
+                          signing_key=signing_key, allow_unsigned=allow_unsigned)
         self.inputs.append(link)
         self._source_index.append(source_index)
         return link
@@ -113,12 +116,14 @@ class LiveLinks:
 
     def losses(self) -> dict[str, int]:
         """Input and output losses over all links (for the status and the exit summary)."""
-        out = {"rx_dropped": 0, "queue_full": 0, "bad_bytes": 0, "send_dropped_bytes": 0}
+        out = {"rx_dropped": 0, "queue_full": 0, "bad_bytes": 0, "signing_rejected": 0,
+               "send_dropped_bytes": 0}
         for ln in self.all_links():
             st = ln.status()
             out["rx_dropped"] += st["rx_dropped"]
             out["queue_full"] += st["dropped_queue_full"]
             out["bad_bytes"] += st["bad_bytes"]
+            out["signing_rejected"] += st["signing_rejected"]
             out["send_dropped_bytes"] += st["dropped_bytes"]
         return out
 

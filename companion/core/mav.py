@@ -6,7 +6,9 @@ version and dialect are always set before the first connection is made.
 
 from __future__ import annotations
 
+import hashlib
 import os
+import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -29,3 +31,34 @@ def make_mav(sysid: int, compid: int):
     m = mavlink.MAVLink(_Null(), srcSystem=sysid, srcComponent=compid)
     m.robust_parsing = True
     return m
+
+
+_SIGNING_EPOCH_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01
+
+
+def setup_signing(mav, key: bytes, allow_unsigned: bool = False, link_id: int = 0) -> None:
+    """MAVLink 2 message signing on encoder/decoder ``mav`` (as pymavlink's
+    ``mavfile.setup_signing``): packets it packs are signed with ``key`` (32 bytes), packets it
+    parses must carry a good signature unless ``allow_unsigned`` (docs/protocols.md sec. 2)."""
+    if len(key) != 32:
+        raise ValueError("a MAVLink signing key is 32 bytes")
+    s = mav.signing
+    s.secret_key = bytes(key)
+    s.sign_outgoing = True
+    s.link_id = link_id & 0xFF
+    s.allow_unsigned_callback = (lambda _mav, _msg_id: True) if allow_unsigned else None
+    s.timestamp = int((max(time.time(), _SIGNING_EPOCH_S) - _SIGNING_EPOCH_S) * 100_000)
+
+
+def load_signing_key(path: str) -> bytes:
+    """The 32-byte key from a file: 64 hex digits, or a passphrase (key = its SHA-256, as
+    MAVProxy's ``signing setup PASSPHRASE``). Raises ValueError with a one-line reason."""
+    try:
+        text = open(path, encoding="utf-8").read().strip()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read the signing key file {path}: {getattr(e, 'strerror', None) or e}") from None
+    if not text:
+        raise ValueError(f"the signing key file {path} is empty: write 64 hex digits or a passphrase")
+    if len(text) == 64 and all(c in "0123456789abcdefABCDEF" for c in text):
+        return bytes.fromhex(text)
+    return hashlib.sha256(text.encode("utf-8")).digest()

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
-from typing import Any
 
+from companion.core.events import Event, ParamsEvent, PredictionEvent, StateEvent, StatusEvent, TrialEvent
 from companion.core.mav import COMPANION_COMPID
 from companion.core.scale import ShipScale
 from companion.core.state import ShipState
@@ -31,17 +30,6 @@ from companion.predict.predictor import Predictor
 from companion.predict.trust import TrustStage, is_trial_request
 
 
-@dataclass(frozen=True, slots=True)
-class Event:
-    """Something the chain produced: kind 'state' (ShipState), 'params' (dict of floats),
-    'prediction' (Prediction), 'status' ((text, is_warning): a change worth telling the
-    bridge, e.g. heading or position lost), 'trial' (companion.predict.trial.TrialAnswer)."""
-
-    kind: str
-    t_s: float
-    payload: Any
-
-
 class Pipeline:
     """Feed inputs with ``feed_nmea`` / ``feed_mavlink``; call ``advance(t_now)`` to run the
     estimator grid up to ``t_now`` and collect the events produced."""
@@ -53,7 +41,10 @@ class Pipeline:
                                         h_s=1.0 / cfg.prefilter.rate_hz)
         scale = ShipScale(ship.length_m, ship.u0_mps)  # settings in the ship's units (docs/design.md 3b)
         self.nmea = NmeaParser(cfg.nmea_in)
-        self.mavlink = MavlinkDecoder(cfg.mavlink_in)
+        mav_cfg = cfg.mavlink_in
+        if mav_cfg.vehicle_sysid is None and cfg.links.sysid:  # links.sysid names the vehicle too
+            mav_cfg = dataclasses.replace(mav_cfg, vehicle_sysid=cfg.links.sysid)
+        self.mavlink = MavlinkDecoder(mav_cfg)
         self.prefilter = PreFilter(cfg.prefilter, scale)
         self.ident = (Identifier.from_dict(ident_state, ident_cfg, vessel=ship.name) if ident_state
                       else Identifier(ident_cfg, vessel=ship.name))
@@ -125,7 +116,7 @@ class Pipeline:
             ans = self.trust.answer(msg, COMPANION_COMPID, self.last_state, self.model, self.ident,
                                     self.current.estimate, self.predictor)
             t_ans = self.last_state.t_s if self.last_state is not None else t_rx_s
-            return [Event("trial", t_ans, ans)] if ans is not None else []
+            return [TrialEvent(t_ans, ans)] if ans is not None else []
         t = t_rx_s
         if self.source_clock:
             t = self._mav_source_time(msg)
@@ -158,9 +149,10 @@ class Pipeline:
 
     def process_state(self, s: ShipState) -> list[Event]:
         """One estimator-grid state through identification, current and prediction."""
-        ev = [Event("state", s.t_s, s)]
+        ev: list[Event] = [StateEvent(s.t_s, s)]
         while self._notes:
-            ev.append(Event("status", s.t_s, self._notes.pop(0)))
+            text, warning = self._notes.pop(0)
+            ev.append(StatusEvent(s.t_s, text, warning))
         self.n_states += 1
         self.last_state = s
         if not self.use_log_sway and "v_mps" in s.valid:
@@ -175,14 +167,14 @@ class Pipeline:
         if sway != self.sway_source and sway != "none":
             text = ("PRED: sway from the Doppler log" if sway == "log"
                     else "PRED: no transverse log, sway from the observer")
-            ev.append(Event("status", s.t_s, (text, False)))
+            ev.append(StatusEvent(s.t_s, text, False))
         self.sway_source = sway
         self.ident.update(s_id)
         self.predictor.observe(s)
         self.trust.observe(s)
         if s.t_s >= self._next_params:
             self._next_params = s.t_s + self._params_period
-            ev.append(Event("params", s.t_s, self.ident.params_row()))
+            ev.append(ParamsEvent(s.t_s, self.ident.params_row()))
         # Checked on every state (not only at publication) so a loss is told within the
         # sensors' staleness time.
         can = s.ok("psi_rad") and s.ok("lat_deg", "lon_deg")
@@ -192,9 +184,9 @@ class Pipeline:
                                        ("position", s.ok("lat_deg", "lon_deg"))) if not ok]
             if not can:
                 what = "waiting for" if first else "lost:"
-                ev.append(Event("status", s.t_s, (f"PRED: {what} {' and '.join(missing)}", not first)))
+                ev.append(StatusEvent(s.t_s, f"PRED: {what} {' and '.join(missing)}", not first))
             elif not first:
-                ev.append(Event("status", s.t_s, ("PRED: heading and position back", False)))
+                ev.append(StatusEvent(s.t_s, "PRED: heading and position back", False))
                 self._next_pred = s.t_s  # publish at once
         if s.t_s >= self._next_pred:
             # Snapshot at the publication rate: the predictor and the observer use the
@@ -210,23 +202,23 @@ class Pipeline:
                 p = self.trust.publish(p, s, self.model, self.ident, est, self.predictor)
                 self.last_prediction = p
                 self.n_predictions += 1
-                ev.append(Event("prediction", s.t_s, p))
+                ev.append(PredictionEvent(s.t_s, p))
             if self.model.kind != self._structure_said:
                 # the structure the sensors support (companion.ident.identify): told when it changes
                 first = not self._structure_said
                 self._structure_said = self.model.kind
                 if not first or self.ident.structure_reason != "configured":
-                    ev.append(Event("status", s.t_s, (f"MODEL: {self.model.kind} ({self.ident.structure_reason})",
-                                                      False)))
+                    ev.append(StatusEvent(s.t_s, f"MODEL: {self.model.kind} ({self.ident.structure_reason})", False))
             said = "usable" if self.model.usable else "not usable"
             if said != self._model_said and (self.model.usable or self._model_said):
                 # told when usability changes (at most once per dwell, companion.ident.skill)
                 self._model_said = said
-                ev.append(Event("status", s.t_s, (f"MODEL: {self.ident.reason}", not self.model.usable)))
+                ev.append(StatusEvent(s.t_s, f"MODEL: {self.ident.reason}", not self.model.usable))
         return ev
 
     def status(self) -> dict:
         return {"prefilter": self.prefilter.status(), "nmea": dict(self.nmea.counts),
                 "states": self.n_states, "predictions": self.n_predictions,
+                "unclocked": self.unclocked,
                 "model": getattr(self.model, "status", "none"), "sway": self.sway_source,
                 "current": self.current.estimate}

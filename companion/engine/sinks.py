@@ -1,134 +1,242 @@
-"""Where the pipeline's events go: predictions file, params/states CSV, MAVLink advisory
-packets, NMEA for chart plotters. Shared by ``run``, ``replay`` and ``demo`` so every mode
-writes the same files the same way."""
+"""Where the pipeline's events (companion.core.events) go: predictions file, params/states
+CSV, MAVLink advisory packets, NMEA for chart plotters. Shared by ``run``, ``replay`` and
+``demo`` so every mode writes the same files the same way.
+
+A sink is any object with ``handle(event)`` and ``close()`` (:class:`Sink`); it dispatches
+on the event's type and ignores the rest. To add one (a web page, a database), write the
+class and append it in :meth:`Sinks.__init__` (or call :meth:`Sinks.add`): nothing else
+changes. Packets for the links come from :class:`MavlinkAdvisorySink` (advisory only:
+HEARTBEAT, PREDPATH, NAMED_VALUE_FLOAT, STATUSTEXT - never a command).
+"""
 
 from __future__ import annotations
 
-import csv
 import logging
-import math
 from pathlib import Path
+from typing import IO, Protocol
 
-from companion.core.mav import mavlink
-from companion.engine.pipeline import Event
+from companion.core.events import Event, ParamsEvent, PredictionEvent, StateEvent, StatusEvent, TrialEvent
+from companion.core.mav import mavlink, setup_signing
 from companion.formats.advisory import AdvisoryConfig, AdvisoryEncoder
 from companion.formats.nmea_advisory import NmeaAdvisory
 from companion.formats.params_csv import ParamsCsvWriter
 from companion.formats.predictions import PredictionWriter
-from companion.io.replay import states_csv_columns
+from companion.formats.states_csv import StatesCsvWriter
 
 log = logging.getLogger("companion")
 
 
-def _fmt(x) -> str:
-    if isinstance(x, float):
-        return "nan" if math.isnan(x) else repr(x)
-    if isinstance(x, frozenset):
-        return ";".join(sorted(x))
-    if isinstance(x, tuple):
-        return ";".join(repr(v) for v in x)
-    return str(x)
+class Sink(Protocol):
+    def handle(self, e: Event) -> None: ...
+
+    def close(self) -> None: ...
 
 
-class Sinks:
-    """Consumes pipeline events; ``handle`` returns the MAVLink packets to send (advisory
-    only: HEARTBEAT, PREDPATH, NAMED_VALUE_FLOAT, STATUSTEXT - never a command)."""
+def _open_text(path) -> IO[str]:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    return open(p, "w", newline="", encoding="ascii")
 
-    def __init__(self, outputs, sysid: int = 1, mavlink: bool = True) -> None:
-        self.outputs = outputs
-        self._files = []
-        self.predictions = self._open(outputs.predictions, PredictionWriter) if outputs.predictions else None
-        self.params = None
-        if outputs.params_csv:
-            fh = self._open_text(outputs.params_csv)
-            self.params = ParamsCsvWriter(fh, every_s=0.0)
-        self.states = None
-        if outputs.states_csv:
-            fh = self._open_text(outputs.states_csv)
-            self.states = csv.writer(fh, lineterminator="\n")
-            self.states.writerow(states_csv_columns())
-        self.nmea = NmeaAdvisory() if outputs.nmea_out else None
+
+class PredictionsFileSink:
+    """``--predictions``: every prediction as one JSON line."""
+
+    def __init__(self, path) -> None:
+        self.writer = PredictionWriter(path)
+
+    def handle(self, e: Event) -> None:
+        if isinstance(e, PredictionEvent):
+            self.writer.write(e.prediction)
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+class ParamsCsvSink:
+    """``--params-csv``: the identified parameters at ``outputs.params_every_s``."""
+
+    def __init__(self, path) -> None:
+        self.fh = _open_text(path)
+        self.writer = ParamsCsvWriter(self.fh, every_s=0.0)  # the pipeline paces the rows
+
+    def handle(self, e: Event) -> None:
+        if isinstance(e, ParamsEvent):
+            row = dict(e.params)
+            row.setdefault("t_s", e.t_s)
+            self.writer.write(row)
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+class StatesCsvSink:
+    """``--states-csv``: every pre-filtered state."""
+
+    def __init__(self, path) -> None:
+        self.fh = _open_text(path)
+        self.writer = StatesCsvWriter(self.fh)
+
+    def handle(self, e: Event) -> None:
+        if isinstance(e, StateEvent):
+            self.writer.write(e.state)
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+class StatusLogSink:
+    """Status changes to the log (a warning when the event says so)."""
+
+    def handle(self, e: Event) -> None:
+        if isinstance(e, StatusEvent):
+            (log.warning if e.warning else log.info)("%s", e.text)
+
+    def close(self) -> None:
+        pass
+
+
+class NmeaAdvisorySink:
+    """``--nmea-out``: own ship and the predicted end point as NMEA lines (taken by the
+    live loop with :meth:`take`)."""
+
+    def __init__(self) -> None:
+        self.nmea = NmeaAdvisory()
+        self.lines: list[str] = []
+
+    def handle(self, e: Event) -> None:
+        if isinstance(e, PredictionEvent):
+            self.lines.extend(self.nmea.sentences(e.prediction))
+
+    def take(self) -> list[str]:
+        out, self.lines = self.lines, []
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+class MavlinkAdvisorySink:
+    """Advisory MAVLink packets for the links, spoken as (sysid, COMPANION_COMPID); taken
+    with :meth:`take`. ``boot_ms`` counts from the first event."""
+
+    def __init__(self, sysid: int = 1, signing_key: bytes | None = None) -> None:
         self.sysid = sysid
-        self.encoder = AdvisoryEncoder(AdvisoryConfig(sysid=sysid)) if mavlink else None
+        self.signing_key = signing_key
+        self.encoder = self._encoder(sysid)
         self.t0: float | None = None
-        self.nmea_lines: list[str] = []
+        self.packets: list[bytes] = []
 
-    def _open(self, path, cls):
-        obj = cls(path)
-        self._files.append(obj)
-        return obj
-
-    def _open_text(self, path):
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fh = open(p, "w", newline="", encoding="ascii")
-        self._files.append(fh)
-        return fh
+    def _encoder(self, sysid: int) -> AdvisoryEncoder:
+        enc = AdvisoryEncoder(AdvisoryConfig(sysid=sysid))
+        if self.signing_key is not None:  # MAVLink 2 signing (links.signing_key_file)
+            setup_signing(enc.mav, self.signing_key)
+        return enc
 
     def set_sysid(self, sysid: int) -> None:
-        """The vehicle's sysid became known (its HEARTBEAT): speak as (sysid, 191)."""
-        if self.encoder is not None and sysid != self.sysid and 1 <= sysid <= 255:
+        if sysid != self.sysid and 1 <= sysid <= 255:
             self.sysid = sysid
-            self.encoder = AdvisoryEncoder(AdvisoryConfig(sysid=sysid))
+            self.encoder = self._encoder(sysid)
 
-    def heartbeat(self) -> bytes | None:
-        return self.encoder.pack(self.encoder.heartbeat()) if self.encoder is not None else None
+    def heartbeat(self) -> bytes:
+        return self.encoder.pack(self.encoder.heartbeat())
 
-    def handle(self, events: list[Event]) -> list[bytes]:
-        packets: list[bytes] = []
-        for e in events:
-            if self.t0 is None:
-                self.t0 = e.t_s
-            if e.kind == "state":
-                if self.states is not None:
-                    s = e.payload
-                    self.states.writerow([_fmt(getattr(s, c)) for c in states_csv_columns()])
-            elif e.kind == "params":
-                if self.params is not None:
-                    row = dict(e.payload)
-                    row.setdefault("t_s", e.t_s)
-                    self.params.write(row)
-            elif e.kind == "status":
-                text, warning = e.payload
-                log.warning("%s", text) if warning else log.info("%s", text)
-                if self.encoder is not None:
-                    sev = mavlink.MAV_SEVERITY_WARNING if warning else mavlink.MAV_SEVERITY_INFO
-                    packets.append(self.encoder.pack(self.encoder.status_text(text, sev)))
-            elif e.kind == "prediction":
-                p = e.payload
-                if self.predictions is not None:
-                    self.predictions.write(p)
-                if self.encoder is not None:
-                    boot_ms = int((e.t_s - self.t0) * 1000.0)
-                    msgs = self.encoder.transitions(p) + self.encoder.prediction_messages(p, boot_ms)
-                    packets.extend(self.encoder.pack(m) for m in msgs)
-                if self.nmea is not None:
-                    self.nmea_lines.extend(self.nmea.sentences(p))
-            elif e.kind == "trial":
-                packets.extend(self._trial(e.payload))
-        return packets
+    def handle(self, e: Event) -> None:
+        if self.t0 is None:
+            self.t0 = e.t_s
+        enc = self.encoder
+        if isinstance(e, StatusEvent):
+            sev = mavlink.MAV_SEVERITY_WARNING if e.warning else mavlink.MAV_SEVERITY_INFO
+            self.packets.append(enc.pack(enc.status_text(e.text, sev)))
+        elif isinstance(e, PredictionEvent):
+            boot_ms = int((e.t_s - self.t0) * 1000.0)
+            p = e.prediction
+            self.packets.extend(enc.pack(m) for m in enc.transitions(p) + enc.prediction_messages(p, boot_ms))
+        elif isinstance(e, TrialEvent):
+            self.packets.extend(self._trial(e.answer))
 
     def _trial(self, ans) -> list[bytes]:
         """COMMAND_ACK to the requester, then one PREDPATH per trial path (docs/outputs.md)."""
         from companion.predict.trial import MAV_CMD_TRIAL, TRIAL_ARRAY_ID_BASE, trial_orders
         if ans.reason:
             log.info("trial request %d from %s: %s", ans.request_id, ans.requester, ans.reason)
-        if self.encoder is None:
-            return []
         enc = self.encoder
         out = [enc.pack(enc.command_ack(MAV_CMD_TRIAL, ans.result, *ans.requester))]
-        for req, p in zip(ans.requests, ans.predictions):
+        for req, p in zip(ans.requests, ans.predictions, strict=False):
             out.append(enc.pack(enc.predpath(p, TRIAL_ARRAY_ID_BASE + max(ans.request_id, 0), trial_orders(req))))
         return out
 
-    def take_nmea(self) -> list[str]:
-        out, self.nmea_lines = self.nmea_lines, []
+    def take(self) -> list[bytes]:
+        out, self.packets = self.packets, []
         return out
 
     def close(self) -> None:
-        for f in self._files:
+        pass
+
+
+class Sinks:
+    """Every sink of a run; ``handle(events)`` feeds them all and returns the MAVLink packets
+    to send."""
+
+    def __init__(self, outputs, sysid: int = 1, mavlink: bool = True, signing_key: bytes | None = None) -> None:
+        self.sinks: list[Sink] = []
+        try:
+            if outputs.predictions:
+                self.add(PredictionsFileSink(outputs.predictions))
+            if outputs.params_csv:
+                self.add(ParamsCsvSink(outputs.params_csv))
+            if outputs.states_csv:
+                self.add(StatesCsvSink(outputs.states_csv))
+        except OSError:
+            self.close()
+            raise
+        self.add(StatusLogSink())
+        self.nmea = self.add(NmeaAdvisorySink()) if outputs.nmea_out else None
+        self.mavlink = self.add(MavlinkAdvisorySink(sysid, signing_key)) if mavlink else None
+
+    def add(self, sink):
+        """Add a sink (anything with ``handle(event)`` and ``close()``); returns it."""
+        self.sinks.append(sink)
+        return sink
+
+    @property
+    def sysid(self) -> int:
+        return self.mavlink.sysid if self.mavlink is not None else 0
+
+    def set_sysid(self, sysid: int) -> None:
+        """The vehicle's sysid became known (its HEARTBEAT): speak as (sysid, COMPANION_COMPID)."""
+        if self.mavlink is not None:
+            self.mavlink.set_sysid(sysid)
+
+    def heartbeat(self) -> bytes | None:
+        return self.mavlink.heartbeat() if self.mavlink is not None else None
+
+    def tell(self, text: str, warning: bool = True) -> list[bytes]:
+        """A message from the live loop itself (a silent link, losses): logged, and the
+        STATUSTEXT packet to send. Not an event: it has no estimator time."""
+        (log.warning if warning else log.info)("%s", text)
+        if self.mavlink is None:
+            return []
+        enc = self.mavlink.encoder
+        sev = mavlink.MAV_SEVERITY_WARNING if warning else mavlink.MAV_SEVERITY_INFO
+        return [enc.pack(enc.status_text(text, sev))]
+
+    def handle(self, events: list[Event]) -> list[bytes]:
+        for e in events:
+            for s in self.sinks:
+                s.handle(e)
+        return self.mavlink.take() if self.mavlink is not None else []
+
+    def take_nmea(self) -> list[str]:
+        return self.nmea.take() if self.nmea is not None else []
+
+    def close(self) -> None:
+        for s in self.sinks:
             try:
-                f.close()
+                s.close()
             except Exception:  # noqa: BLE001 - closing must not hide the real error
                 log.exception("closing an output failed")
-        self._files = []
+        self.sinks = []
+
+
+__all__ = ["MavlinkAdvisorySink", "NmeaAdvisorySink", "ParamsCsvSink",
+           "PredictionsFileSink", "Sink", "Sinks", "StatesCsvSink", "StatusLogSink"]

@@ -7,6 +7,21 @@ import csv
 import math
 from pathlib import Path
 
+from companion.eval import PlotsUnavailable
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (PNG files, no display), imported only here and
+    only when a plot is drawn; PlotsUnavailable with a one-line fix when it is missing."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise PlotsUnavailable("plots need matplotlib: pip install 'marine-companion[plots]'") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
 
 def _read(path) -> dict[str, list[float]]:
     cols: dict[str, list[float]] = {}
@@ -20,9 +35,7 @@ def _read(path) -> dict[str, list[float]]:
 def plot_params(params_csv, out_dir) -> list[str]:
     """Parameters (fig. 5.8), eigenvalues (fig. 5.9), biases (fig. 5.33) and trace/cond of each
     P (fig. 5.11-5.13) against time. Returns the PNG paths written."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     cols = _read(params_csv)
     out = Path(out_dir)
@@ -94,11 +107,9 @@ def draw_corridor(ax, pred, frame, color="tab:blue", alpha=0.18, label=None) -> 
 
 def plot_trials(preds, out_png) -> str:
     """The trial-manoeuvre view: every trial path with its corridor, side by side."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from companion.core.geo import LocalFrame
+
+    plt = pyplot()
     frame = LocalFrame(preds[0].lat, preds[0].lon)
     fig, ax = plt.subplots(figsize=(8, 8))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]

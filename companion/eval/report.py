@@ -15,11 +15,10 @@ from companion.formats.predictions import read_predictions
 
 def plot_predictions(predictions, out_dir, held_csv=None, epoch_s: float = 0.0,
                      every_s: float = 60.0, n_detail: int = 4) -> list[str]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from companion.eval.plots import pyplot
     from companion.eval.scoring import read_held
+
+    plt = pyplot()
 
     preds = list(read_predictions(predictions))
     if not preds:

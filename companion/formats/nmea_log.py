@@ -10,15 +10,19 @@ Both writer and reader live here so the bridge, the companion and replay share o
 
 from __future__ import annotations
 
+from functools import reduce
+from operator import xor
 from typing import NamedTuple
 
 
+def checksum_int(body: str) -> int:
+    """NMEA checksum: XOR of every character of ``body`` (between $ and *)."""
+    return reduce(xor, body.encode("ascii", "replace"), 0)
+
+
 def nmea_checksum(body: str) -> str:
-    """Two upper-case hex digits: XOR of every character of ``body`` (between $ and *)."""
-    c = 0
-    for ch in body.encode("ascii", "replace"):
-        c ^= ch
-    return f"{c:02X}"
+    """The checksum as written after ``*``: two upper-case hex digits."""
+    return f"{checksum_int(body):02X}"
 
 
 def format_tag_block(sentence: str, unix_s: float) -> str:

@@ -6,10 +6,17 @@ GPS_RAW_INT, VFR_HUD, SERVO_OUTPUT_RAW (steering PWM -> rudder order, throttle P
 through :class:`ServoMap`; ThrottleLeft / ThrottleRight -> two shaft speeds on a skid-steer
 boat), PARAM_VALUE (SERVOn_FUNCTION: how the boat steers), RPM, ESC_TELEMETRY_1_TO_4. Our own companion's messages
 (compid 191) and other systems' are ignored and counted. Never raises.
+
+Which vehicle: ``vehicle_sysid`` when configured; else the first vehicle HEARTBEAT's sysid,
+until another vehicle that sent a HEARTBEAT streams telemetry while the chosen one does not
+(``switch_after`` messages, twice as many as the chosen one's): a stray HEARTBEAT cannot take
+the companion away from the autopilot. Several vehicles on one link are warned about once.
 """
 
 from __future__ import annotations
 
+import logging
+from collections import Counter
 from dataclasses import dataclass, field
 
 from companion.core.health import Health, HealthConfig
@@ -20,6 +27,8 @@ from companion.core.units import DEG, wrap_2pi
 # heartbeat types that are not a vehicle (GCS 6, gimbal 26, ADSB 27, onboard controller 18 ...)
 _NOT_VEHICLE_TYPES = {6, 18, 26, 27, 30}
 _AUTOPILOT_INVALID = 8
+
+log = logging.getLogger("companion.mavlink_in")
 
 
 # ArduPilot SERVOn_FUNCTION values (SRV_Channel.h) that say how a boat steers
@@ -90,7 +99,8 @@ class ServoMap:
 
 @dataclass
 class MavlinkConfig:
-    vehicle_sysid: int | None = None    # None: the first vehicle heartbeat's sysid
+    vehicle_sysid: int | None = None    # None: the vehicle that streams telemetry (module doc)
+    switch_after: int = 10              # telemetry messages before following another vehicle
     ignore_compids: tuple[int, ...] = (COMPANION_COMPID,)
     servo: ServoMap = field(default_factory=ServoMap)
     use_servo_rudder: bool = True       # steering PWM as the rudder order
@@ -109,6 +119,8 @@ class MavlinkDecoder:
         self.health = Health("mavlink_in", self.cfg.health)
         self.vehicle: dict | None = None  # {sysid, compid, type, autopilot, t_s}
         self._sysid = self.cfg.vehicle_sysid
+        self._telemetry: Counter[int] = Counter()   # sysid -> telemetry messages seen
+        self._vehicles: dict[int, dict] = {}         # sysid -> its last vehicle HEARTBEAT
         self.servo_functions: dict[int, int] = {}   # channel -> SERVOn_FUNCTION (PARAM_VALUE)
 
     def skid_channels(self) -> tuple[int, int] | None:
@@ -145,13 +157,14 @@ class MavlinkDecoder:
             if typ == "HEARTBEAT":
                 self._heartbeat(msg, sysid, compid, t_rx_s)
                 return []
-            if self._sysid is not None and sysid != self._sysid:
+            fn = getattr(self, "_" + typ, None)
+            if self._sysid is not None and sysid != self._sysid and not (fn and self._other(sysid)):
                 h.counts["ignored:other_system"] += 1
                 return []
-            fn = getattr(self, "_" + typ, None)
             if fn is None:
                 h.counts["ignored:" + typ] += 1
                 return []
+            self._telemetry[sysid] += 1
             out = fn(msg, t_rx_s, "mav:" + typ)
             if out is None:
                 return []
@@ -167,13 +180,35 @@ class MavlinkDecoder:
         if msg.type in _NOT_VEHICLE_TYPES or msg.autopilot == _AUTOPILOT_INVALID:
             self.health.counts["heartbeat:not_vehicle"] += 1
             return
+        if sysid not in self._vehicles and self._vehicles:
+            self.health.counts["several_vehicles"] += 1
+            log.warning("several vehicles on the MAVLink link (sysids %s): following %s; set "
+                        "links.sysid to choose", ", ".join(map(str, sorted([*self._vehicles, sysid]))),
+                        self._sysid)
+        self._vehicles[sysid] = {"sysid": sysid, "compid": compid, "type": msg.type,
+                                 "autopilot": msg.autopilot, "base_mode": msg.base_mode,
+                                 "system_status": msg.system_status, "t_s": t}
         if self._sysid is None:
             self._sysid = sysid
         if sysid == self._sysid:
-            self.vehicle = {"sysid": sysid, "compid": compid, "type": msg.type,
-                            "autopilot": msg.autopilot, "base_mode": msg.base_mode,
-                            "system_status": msg.system_status, "t_s": t}
+            self.vehicle = self._vehicles[sysid]
             self.health.counts["heartbeat:vehicle"] += 1
+
+    def _other(self, sysid: int) -> bool:
+        """Telemetry from a vehicle we do not follow: True when we now follow it instead
+        (automatic choice only, see the module docstring)."""
+        self._telemetry[sysid] += 1
+        n = self._telemetry[sysid]
+        if (self.cfg.vehicle_sysid is not None or sysid not in self._vehicles
+                or n < self.cfg.switch_after or n <= 2 * self._telemetry[self._sysid]):
+            return False
+        log.warning("following vehicle sysid %s, which streams telemetry, instead of %s, which "
+                    "only sent HEARTBEATs; set links.sysid to choose", sysid, self._sysid)
+        self.health.counts["vehicle_switched"] += 1
+        self._sysid = sysid
+        self.vehicle = self._vehicles[sysid]
+        self._telemetry[sysid] -= 1  # counted again as the chosen vehicle's
+        return True
 
     # -- messages ----------------------------------------------------------------------------
     def _ATTITUDE(self, msg, t, src):

@@ -15,7 +15,6 @@ Everything is counted in ``parser.health`` (one counter per kind of problem, plu
 
 from __future__ import annotations
 
-import calendar
 import math
 from dataclasses import dataclass
 from math import isfinite
@@ -23,6 +22,8 @@ from math import isfinite
 from companion.core.health import Health, HealthConfig
 from companion.core.measurements import Kind, Measurement
 from companion.core.units import DEG, KNOT_MPS, wrap_2pi, wrap_pi
+from companion.formats.nmea_log import checksum_int
+from companion.formats.nmea_time import ddmmyy_unix_s, hms_s, ymd_unix_s
 
 _KMH_MPS = 1.0 / 3.6
 
@@ -83,19 +84,6 @@ def _latlon(val: str, hemi: str, deg_digits: int) -> float:
     if hemi in ("N", "E"):
         return v
     return math.nan
-
-
-def _hms(s: str) -> float:
-    """hhmmss(.ss) -> seconds of day; nan if bad."""
-    if len(s) < 6:
-        return math.nan
-    try:
-        h, mi, sec = int(s[0:2]), int(s[2:4]), float(s[4:])
-    except ValueError:
-        return math.nan
-    if h > 23 or mi > 59 or not 0 <= sec < 61:
-        return math.nan
-    return h * 3600.0 + mi * 60.0 + sec
 
 
 def _ew(val: float, d: str) -> float:
@@ -160,10 +148,7 @@ class NmeaParser:
                 except ValueError:
                     h.bad("bad_checksum", t_rx_s, s)
                     return []
-                c = 0
-                for b in body.encode("ascii", "replace"):
-                    c ^= b
-                if c != want:
+                if checksum_int(body) != want:
                     h.bad("bad_checksum", t_rx_s, s)
                     return []
                 if len(cs) != 2:  # seen in the wild: "*5" for "*05"
@@ -375,18 +360,13 @@ class NmeaParser:
                       _latlon(self._field(f, 4), self._field(f, 5), 3), line)
         if m is None:
             return None
-        u = self._utc(t, src, _hms(self._field(f, 1)))
+        u = self._utc(t, src, hms_s(self._field(f, 1)))
         return [m] if u is None else [m, u]
 
     def _rmc(self, f, t, src, line):
-        d = self._field(f, 9)
-        if len(d) == 6 and d.isdigit():
-            yy = int(d[4:6])
-            try:
-                self._date_unix_s = float(calendar.timegm(
-                    (2000 + yy if yy < 80 else 1900 + yy, int(d[2:4]), int(d[0:2]), 0, 0, 0)))
-            except (ValueError, OverflowError):
-                pass
+        day = ddmmyy_unix_s(self._field(f, 9))
+        if day is not None:
+            self._date_unix_s = day
         var = _num(self._field(f, 10))
         if not math.isnan(var):
             self._variation_deg = _ew(var, self._field(f, 11))
@@ -408,7 +388,7 @@ class NmeaParser:
                 cog = 0.0  # at rest: course undefined, velocity is zero anyway
             if not math.isnan(cog):
                 out.append(Measurement(t, Kind.SOG_COG, (sog * KNOT_MPS, wrap_2pi(cog * DEG)), src))
-        u = self._utc(t, src, _hms(self._field(f, 1)))
+        u = self._utc(t, src, hms_s(self._field(f, 1)))
         if u is not None:
             out.append(u)
         return out
@@ -443,11 +423,13 @@ class NmeaParser:
 
     def _zda(self, f, t, src, line):
         try:
-            day, mon, year = int(f[2]), int(f[3]), int(f[4])
-            self._date_unix_s = float(calendar.timegm((year, mon, day, 0, 0, 0)))
-        except (ValueError, IndexError, OverflowError):
+            date = ymd_unix_s(int(f[4]), int(f[3]), int(f[2]))
+        except (ValueError, IndexError):
+            date = None
+        if date is None:
             return self._reject("bad_field", t, line)
-        u = self._utc(t, src, _hms(self._field(f, 1)))
+        self._date_unix_s = date
+        u = self._utc(t, src, hms_s(self._field(f, 1)))
         return self._reject("bad_field", t, line) if u is None else [u]
 
     # -- water speed, current, wind ----------------------------------------------------------

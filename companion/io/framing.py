@@ -43,11 +43,15 @@ class MavlinkFramer:
     bytes are skipped and counted (``bad_bytes``); ``signing`` optionally checks MAVLink 2
     signatures (see :func:`companion.core.mav.setup_signing`)."""
 
-    def __init__(self, sysid: int = 255, compid: int = 190) -> None:
-        from companion.core.mav import make_mav
+    def __init__(self, sysid: int = 255, compid: int = 190, signing_key: bytes | None = None,
+                 allow_unsigned: bool = False) -> None:
+        from companion.core.mav import make_mav, setup_signing
 
         self.mav = make_mav(sysid, compid)
+        if signing_key is not None:
+            setup_signing(self.mav, signing_key, allow_unsigned=allow_unsigned)
         self.bad_bytes = 0
+        self.signing_rejected = 0  # messages refused for a bad or missing signature
         self.messages = 0
 
     def feed(self, data: bytes) -> list:
@@ -61,7 +65,10 @@ class MavlinkFramer:
         out = []
         for m in msgs:
             if m.get_type() == "BAD_DATA":
-                self.bad_bytes += len(getattr(m, "data", b"") or b"") or 1
+                if "signature" in str(getattr(m, "reason", "")):
+                    self.signing_rejected += 1
+                else:
+                    self.bad_bytes += len(getattr(m, "data", b"") or b"") or 1
                 continue
             out.append(m)
         self.messages += len(out)

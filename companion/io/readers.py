@@ -67,7 +67,8 @@ class InputLink:
     """One transport, its framing and its reader thread."""
 
     def __init__(self, transport: Transport, kind: str, name: str, index: int = 0,
-                 inbox: Inbox | None = None, clock: Callable[[], float] = time.time) -> None:
+                 inbox: Inbox | None = None, clock: Callable[[], float] = time.time,
+                 signing_key: bytes | None = None, allow_unsigned: bool = False) -> None:
         if kind not in ("nmea", "mavlink", "discard"):
             raise ValueError(f"unknown link kind {kind!r}: use 'nmea', 'mavlink' or 'discard'")
         self.transport = transport
@@ -81,7 +82,7 @@ class InputLink:
         self.last_rx_s: float | None = None
         self.finished = False
         self._lines = LineSplitter() if kind == "nmea" else None
-        self._mav = MavlinkFramer() if kind == "mavlink" else None
+        self._mav = MavlinkFramer(signing_key=signing_key, allow_unsigned=allow_unsigned) if kind == "mavlink" else None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._blocking_put = transport.__class__.__name__ == "FileSource"
@@ -116,7 +117,8 @@ class InputLink:
         st = self.transport.status()
         st.update(name=self.name, url=self.url, items=self.items, dropped_queue_full=self.dropped,
                   finished=self.finished,
-                  bad_bytes=self._mav.bad_bytes if self._mav is not None else 0)
+                  bad_bytes=self._mav.bad_bytes if self._mav is not None else 0,
+                  signing_rejected=self._mav.signing_rejected if self._mav is not None else 0)
         return st
 
     def drain(self, max_items: int = 100_000) -> list[tuple[float, object]]:
@@ -177,14 +179,15 @@ class InputLink:
 def open_input(url: str | LinkUrl, kind: str = "nmea", name: str | None = None, index: int = 0,
                inbox: Inbox | None = None, clock: Callable[[], float] = time.time,
                start: bool = True, default_port: int | None = None,
-               default_baud: int | None = None) -> InputLink:
+               default_baud: int | None = None, signing_key: bytes | None = None,
+               allow_unsigned: bool = False) -> InputLink:
     """Open a link and its reader. Raises LinkUrlError (bad URL, one line) or OSError (the
     local end cannot be had); never for a peer that is not there yet."""
     if kind not in ("nmea", "mavlink", "discard"):
         raise ValueError(f"unknown link kind {kind!r}: use 'nmea', 'mavlink' or 'discard'")
     hello = b"\r\n" if kind == "nmea" else b""  # an NMEA udpout source learns where to send
     tr = open_link(url, default_port, default_baud, hello=hello)
-    link = InputLink(tr, kind, name or f"{kind}{index}", index, inbox, clock)
+    link = InputLink(tr, kind, name or f"{kind}{index}", index, inbox, clock, signing_key, allow_unsigned)
     return link.start() if start else link
 
 

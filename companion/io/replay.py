@@ -17,26 +17,21 @@ within a GPS second then keep their order and roughly their spacing). Lines befo
 tick get the first tick's time. '#' comment lines are skipped.
 
 Records with equal times keep file order then line order, so the same files give the same
-sequence, and ``write_states_csv`` the same bytes, every time.
+sequence (and the same states CSV, companion.formats.states_csv) every time.
 """
 
 from __future__ import annotations
 
-import calendar
-import csv
 import heapq
 import math
-import struct
+import re
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import NamedTuple
 
-from companion.core.mav import make_mav
-from companion.core.state import ShipState
 from companion.formats.nmea_log import parse_logged_line
+from companion.formats.nmea_time import ddmmyy_unix_s, hms_s, ymd_unix_s
 from companion.io.recording import TUNNEL_NMEA, TUNNEL_NMEA_CONT, TUNNEL_TICK
-
-_TS = struct.Struct(">Q")
 
 
 class Record(NamedTuple):
@@ -52,51 +47,40 @@ class ReplayError(ValueError):
 
 # -- tlog -------------------------------------------------------------------------------------
 def iter_tlog(path: str | Path, stats: dict | None = None) -> Iterator[Record]:
-    """Records of a tlog. NMEA lines carried as TUNNEL (companion.io.recording) come out as
-    ``nmea`` records; corrupt stretches are skipped (counted in ``stats['tlog_bad']``)."""
-    data = Path(path).read_bytes()
-    mav = make_mav(255, 190)
-    n = len(data)
-    i = 0
+    """Records of a tlog, streamed with pymavlink's ``mavlogfile`` (the file is never read
+    whole). NMEA lines carried as TUNNEL (companion.io.recording) come out as ``nmea``
+    records; corrupt bytes are skipped by pymavlink's resync and counted in
+    ``stats['tlog_bad']`` (the file's bytes not in a good record)."""
+    from companion.core.mav import mavutil
+
+    mlog = mavutil.mavlogfile(str(path), robust_parsing=True)
     pending = b""
-    bad = 0
-    last_us = None
-    while i + 8 < n:
-        usec = _TS.unpack_from(data, i)[0]
-        magic = data[i + 8]
-        if magic == 0xFD and i + 10 <= n:
-            plen = 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
-        elif magic == 0xFE and i + 10 <= n:
-            plen = 8 + data[i + 9]
-        else:
-            plen = -1
-        plausible = plen > 0 and i + 8 + plen <= n and (last_us is None or abs(usec - last_us) < 3 * 86400e6)
-        msgs = None
-        if plausible:
-            try:
-                msgs = mav.parse_buffer(data[i + 8:i + 8 + plen])
-            except Exception:  # noqa: BLE001 - a corrupt record, resync below
-                msgs = None
-        if not msgs or msgs[0].get_type() == "BAD_DATA":
-            bad += 1
-            i += 1  # resync byte by byte
-            continue
-        last_us = usec
-        t = (usec & ~3) / 1e6
-        for m in msgs:
-            if m.get_type() == "TUNNEL" and m.payload_type == TUNNEL_TICK:
+    good = 0
+    try:
+        while True:
+            m = mlog.recv_msg()
+            if m is None:
+                break
+            typ = m.get_type()
+            if typ == "BAD_DATA":
+                continue
+            good += 8 + len(m.get_msgbuf())
+            usec = int(round(m._timestamp * 1e6))  # the record's stamp, link bits included
+            t = (usec & ~3) / 1e6
+            if typ == "TUNNEL" and m.payload_type == TUNNEL_TICK:
                 yield Record(t, "tick", None, "")
-            elif m.get_type() == "TUNNEL" and m.payload_type in (TUNNEL_NMEA, TUNNEL_NMEA_CONT):
+            elif typ == "TUNNEL" and m.payload_type in (TUNNEL_NMEA, TUNNEL_NMEA_CONT):
                 pending += bytes(m.payload[:m.payload_length])
                 if m.payload_type == TUNNEL_NMEA:
                     yield Record(t, "nmea", pending.decode("ascii", "replace"), f"nmea{m.target_component}")
                     pending = b""
             else:
-                m._link = usec & 3
                 yield Record(t, "mavlink", m, "mav")
-        i += 8 + plen
-    if stats is not None:
-        stats["tlog_bad"] = stats.get("tlog_bad", 0) + bad
+    finally:
+        size = mlog.f.tell()
+        mlog.close()
+        if stats is not None:
+            stats["tlog_bad"] = stats.get("tlog_bad", 0) + max(0, size - good)
 
 
 # -- NMEA logs ----------------------------------------------------------------------------------
@@ -105,24 +89,22 @@ def _clock_of(sentence: str, date_s: list) -> float | None:
     body = sentence.split("*", 1)[0]
     f = body.split(",")
     typ = f[0][-3:] if f and f[0][:1] == "$" else ""
-    try:
-        if typ == "RMC" and len(f) > 9 and len(f[9]) == 6 and len(f[1]) >= 6:
-            d = f[9]
-            yy = int(d[4:6])
-            date_s[0] = float(calendar.timegm((2000 + yy if yy < 80 else 1900 + yy, int(d[2:4]), int(d[0:2]), 0, 0, 0)))
-            return date_s[0] + _sod(f[1])
-        if typ == "ZDA" and len(f) > 4 and len(f[1]) >= 6:
-            date_s[0] = float(calendar.timegm((int(f[4]), int(f[3]), int(f[2]), 0, 0, 0)))
-            return date_s[0] + _sod(f[1])
-        if typ == "GGA" and len(f) > 1 and len(f[1]) >= 6:
-            return date_s[0] + _sod(f[1])
-    except (ValueError, OverflowError):
+    if typ == "RMC" and len(f) > 9:
+        day = ddmmyy_unix_s(f[9])
+    elif typ == "ZDA" and len(f) > 4:
+        try:
+            day = ymd_unix_s(int(f[4]), int(f[3]), int(f[2]))
+        except ValueError:
+            return None
+    elif typ == "GGA" and len(f) > 1:
+        day = date_s[0]
+    else:
         return None
-    return None
-
-
-def _sod(hms: str) -> float:
-    return int(hms[0:2]) * 3600.0 + int(hms[2:4]) * 60.0 + float(hms[4:])
+    sod = hms_s(f[1])
+    if day is None or math.isnan(sod):
+        return None
+    date_s[0] = day
+    return day + sod
 
 
 def _has_dated_clock(path) -> bool:
@@ -179,13 +161,26 @@ def iter_nmea_log(path: str | Path, source: str = "nmea0", max_span_s: float = 2
             yield Record(t0 + last_dt * k / len(bare), "nmea", b, source)
 
 
-def _is_tlog(path: Path) -> bool:
-    if path.suffix.lower() in (".tlog", ".mavlink"):
-        return True
-    if path.suffix.lower() in (".nmea", ".log", ".txt", ".nmea0183"):
-        return False
-    head = path.read_bytes()[:9]
-    return len(head) == 9 and head[8] in (0xFD, 0xFE)
+_NMEA_LINE = re.compile(rb"\s*(\\[^\\]*\\)?[$!]|\s*\d{10,16};[A-Za-z];[$!]|#")
+
+
+def _kind_of(path: Path) -> str:
+    """"tlog" or "nmea" from the name, else from the first 64 KB; ReplayError when the file
+    is neither (one line, for the user)."""
+    suffix = path.suffix.lower()
+    if suffix in (".tlog", ".mavlink"):
+        return "tlog"
+    with open(path, "rb") as fh:
+        head = fh.read(65536)
+    if suffix in (".nmea", ".log", ".txt", ".nmea0183") or not head:
+        return "nmea"
+    if len(head) >= 9 and head[8] in (0xFD, 0xFE):
+        return "tlog"
+    lines = head.splitlines()[:200]
+    if any(_NMEA_LINE.match(ln) for ln in lines):
+        return "nmea"
+    raise ReplayError(f"{path} is not a log: neither tlog records nor NMEA lines ($..., TAG-block or "
+                      "Signal K) in its first 64 KB; give a .tlog or an NMEA log")
 
 
 def iter_records(paths: Iterable[str | Path], stats: dict | None = None) -> Iterator[Record]:
@@ -196,7 +191,7 @@ def iter_records(paths: Iterable[str | Path], stats: dict | None = None) -> Iter
         path = Path(p)
         if not path.is_file():
             raise ReplayError(f"no such log file: {path} (give a .tlog or an NMEA log path)")
-        if _is_tlog(path):
+        if _kind_of(path) == "tlog":
             it = iter_tlog(path, stats)
         else:
             it = iter_nmea_log(path, f"nmea{k_nmea}")
@@ -206,31 +201,4 @@ def iter_records(paths: Iterable[str | Path], stats: dict | None = None) -> Iter
         yield rec
 
 
-# -- states CSV -------------------------------------------------------------------------------
-def states_csv_columns() -> list[str]:
-    """Columns of the pre-filtered state CSV: ShipState's fields (named as the bridge's truth
-    CSV: t_s, lat_deg, lon_deg, u_mps, ...) plus ``valid`` (';'-joined valid field names)."""
-    return ShipState.csv_columns() + ["valid"]
-
-
-def _fmt(x) -> str:
-    if isinstance(x, float):
-        return "nan" if math.isnan(x) else repr(x)  # repr round-trips: bit-for-bit output
-    return str(x)
-
-
-def write_states_csv(states: Iterable[ShipState], path: str | Path) -> int:
-    """Write states to CSV; returns the number of rows."""
-    cols = ShipState.csv_columns()
-    n = 0
-    with open(path, "w", newline="", encoding="ascii") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(cols + ["valid"])
-        for s in states:
-            w.writerow([_fmt(getattr(s, c)) for c in cols] + [";".join(sorted(s.valid))])
-            n += 1
-    return n
-
-
-__all__ = ["Record", "ReplayError", "iter_nmea_log", "iter_records", "iter_tlog",
-           "states_csv_columns", "write_states_csv"]
+__all__ = ["Record", "ReplayError", "iter_nmea_log", "iter_records", "iter_tlog"]

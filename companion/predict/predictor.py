@@ -67,7 +67,6 @@ PREDICTORS = ("model", "dr", "ctrv")
 @dataclass
 class PredictConfig:
     horizon_s: float = 120.0
-    baseline_step_s: float = 0.2       # spacing of closed-form baseline points before resampling
     track_every_s: float = 2.0         # spacing of published track points
     predictor: str = "model"           # "model" | "dr" | "ctrv"
     fallback: str = "ctrv"             # used while the model is not usable
