@@ -54,9 +54,9 @@ def test_stray_heartbeat_cannot_hijack_the_vehicle(caplog):
     assert len(ms) >= 5 * 25  # its attitude is used (all but the first few)
     text = caplog.text
     assert "several vehicles" in text and "following vehicle sysid 1" in text
-    # links.sysid pins the vehicle: no switching away from it
+    # mavlink_in.vehicle_sysid pins the vehicle: no switching away from it
     cfg = Config()
-    cfg.links.sysid = 42
+    cfg.mavlink_in.vehicle_sysid = 42
     pipe = Pipeline(cfg)
     _decode(pipe.mavlink, pkts)
     assert pipe.mavlink.vehicle["sysid"] == 42

@@ -93,6 +93,6 @@ def test_status_line_shows_corridor_and_rudder_advice():
     from companion.app.live import status_text
     p = dataclasses.replace(identified().instants[0].prediction, rudder_adv_port_deg=12.0, rudder_adv_stbd_deg=-1.0)
     no_current = SimpleNamespace(estimate=SimpleNamespace(valid=False))
-    pipe = SimpleNamespace(last_prediction=p, model=None, current=no_current, sway_source="log")
+    pipe = SimpleNamespace(last_prediction=p, model=None, current=no_current, sway_source="log", unclocked=0)
     text = status_text(pipe, {"nmea": 10.0})
     assert f"+-{p.cross_hw_m[-1]:.0f} m across" in text and "rudder max P 12 S -1 deg" in text

@@ -41,10 +41,7 @@ class Pipeline:
                                         h_s=1.0 / cfg.prefilter.rate_hz)
         scale = ShipScale(ship.length_m, ship.u0_mps)  # settings in the ship's units (docs/design.md 3b)
         self.nmea = NmeaParser(cfg.nmea_in)
-        mav_cfg = cfg.mavlink_in
-        if mav_cfg.vehicle_sysid is None and cfg.links.sysid:  # links.sysid names the vehicle too
-            mav_cfg = dataclasses.replace(mav_cfg, vehicle_sysid=cfg.links.sysid)
-        self.mavlink = MavlinkDecoder(mav_cfg)
+        self.mavlink = MavlinkDecoder(cfg.mavlink_in)
         self.prefilter = PreFilter(cfg.prefilter, scale)
         self.ident = (Identifier.from_dict(ident_state, ident_cfg, vessel=ship.name) if ident_state
                       else Identifier(ident_cfg, vessel=ship.name))

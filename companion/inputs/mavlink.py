@@ -183,7 +183,7 @@ class MavlinkDecoder:
         if sysid not in self._vehicles and self._vehicles:
             self.health.counts["several_vehicles"] += 1
             log.warning("several vehicles on the MAVLink link (sysids %s): following %s; set "
-                        "links.sysid to choose", ", ".join(map(str, sorted([*self._vehicles, sysid]))),
+                        "mavlink_in.vehicle_sysid to choose", ", ".join(map(str, sorted([*self._vehicles, sysid]))),
                         self._sysid)
         self._vehicles[sysid] = {"sysid": sysid, "compid": compid, "type": msg.type,
                                  "autopilot": msg.autopilot, "base_mode": msg.base_mode,
@@ -203,7 +203,7 @@ class MavlinkDecoder:
                 or n < self.cfg.switch_after or n <= 2 * self._telemetry[self._sysid]):
             return False
         log.warning("following vehicle sysid %s, which streams telemetry, instead of %s, which "
-                    "only sent HEARTBEATs; set links.sysid to choose", sysid, self._sysid)
+                    "only sent HEARTBEATs; set mavlink_in.vehicle_sysid to choose", sysid, self._sysid)
         self.health.counts["vehicle_switched"] += 1
         self._sysid = sysid
         self.vehicle = self._vehicles[sysid]
