@@ -239,3 +239,17 @@ def test_rate_requests_go_to_the_vehicle_whatever_links_sysid(tmp_path, links_sy
     assert {m.get_srcSystem() for m in cmds} == {links_sysid or 7}   # ours: as configured, else the vehicle's
     to_gcs = [m.get_type() for p in links.to_outputs for m in (parser.parse_buffer(p) or [])]
     assert "HEARTBEAT" in to_gcs and not {"COMMAND_LONG", "PARAM_REQUEST_READ"} & set(to_gcs)
+
+
+def test_example_config_shows_the_derived_settings_and_loads_back():
+    import tomllib
+
+    from companion.app.config import example_toml
+    from companion.app.configload import from_dict
+
+    text = example_toml()
+    assert "# heading_jerk_psd = 1.21847e-07   # (from [ship])" in text   # (0.02 deg/s^3)^2 s
+    assert "[mavlink_in.servo]" in text and 'steering = "auto"' in text
+    cfg = from_dict(Config, tomllib.loads(text))
+    assert cfg.prefilter.heading_jerk_psd is None       # still derived when loaded back
+    assert cfg == dataclasses.replace(Config(), prefilter=cfg.prefilter) and cfg.prefilter.hold_back_s == 0.2
