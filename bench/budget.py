@@ -328,6 +328,13 @@ def main(argv: list[str] | None = None) -> int:
         if "predict" in only:
             ms = bench_predict.prediction_ms(clock=CPU)[bench_predict.IDENTIFIED]
             rows.append(Row("120 s prediction, identified model", ms, "ms", 1.0, "<="))
+            if has_corridor():
+                import calibration
+
+                usable, p0, c_ms, _ = calibration.timing_ms(clock_fn=CPU)
+                rows.append(Row("120 s prediction with its uncertainty corridor", p0 + c_ms, "ms", 10.0, "<=",
+                                f"prediction {p0:.2f} + corridor {c_ms:.2f} ms (bench/calibration.py; "
+                                f"model usable: {usable})"))
         if "ingest" in only:
             rate, _, _ = bench_ingest.parse_prefilter_rate(bench_ingest.lines_for(600.0), clock=CPU)
             rows.append(Row("parse + pre-filter", rate, "sentences/s", 50000.0, ">="))

@@ -161,9 +161,9 @@ def _row(name, phase, rs) -> str:
             f"{np.median([x[('err', 120.0)] for x in rs]):8.3f} {unb:4.2f}")
 
 
-def timing(n: int = 30) -> str:
-    """ms per corridor (one held-order path) and per batch of the 8 standard trial paths, on
-    the containership identified over 400 s of the thesis excitation."""
+def timing_ms(n: int = 30, clock_fn=time.perf_counter) -> tuple[bool, float, float, float]:
+    """(model usable, ms per prediction, per corridor (one held-order path), per batch of the 8
+    standard trial paths), on the containership identified over 400 s of the thesis excitation."""
     from companion.predict.corridor import OrderSchedule
     from companion.predict.trial import standard_trials
     sim, lim = _sim("thesis")
@@ -184,14 +184,19 @@ def timing(n: int = 30) -> str:
 
     def clock(fn):
         fn()
-        t = time.perf_counter()
+        t = clock_fn()
         for _ in range(n):
             fn()
-        return (time.perf_counter() - t) / n * 1e3
+        return (clock_fn() - t) / n * 1e3
     c = clock(lambda: stage.corridor.run(s, m, ident, None, [OrderSchedule.held()], rate))
     t8 = clock(lambda: stage.trials(s, m, ident, None, pred, reqs))
     p0 = clock(lambda: pred.predict(s, m, None))
-    return (f"timing (usable {m.usable}): prediction {p0:.2f} ms, corridor {c:.2f} ms (goal <= 10), "
+    return m.usable, p0, c, t8
+
+
+def timing(n: int = 30) -> str:
+    usable, p0, c, t8 = timing_ms(n)
+    return (f"timing (usable {usable}): prediction {p0:.2f} ms, corridor {c:.2f} ms (goal <= 10), "
             f"8 trial paths with corridors {t8:.2f} ms (goal < 50)")
 
 
