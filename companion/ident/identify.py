@@ -85,6 +85,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion.core.scale import ScaledTable, ShipScale, resolve_scaled
 from companion.core.state import ShipState
 from companion.ident.els import ElsConfig, MisoEstimator
 from companion.ident.linear import (
@@ -100,6 +101,26 @@ from companion.ident.skill import ConvergenceTracker, StepRecord, SurgeRecord, U
 from companion.ident.terms import LATERAL_TERMS, SURGE_EXTRA, surge_columns
 from companion.ident.windows import IntegratedWindow
 
+# Identification figures in the ship's units (docs/design.md sec. 3b): the containership's
+# former absolute figures (T = L/U0 = 25 s, U0 = 7 m/s) made nondimensional, so that ship keeps
+# them exactly and every other ship gets the same figure in its own units. name: (value in the
+# ship's units, speed power, time power) for ShipScale.to_si.
+_T0, _U00 = 25.0, 7.0
+SCALED: ScaledTable = {
+    "min_speed_mps": (0.5 / _U00, 1, 0),              # 0.071 U0
+    "converge_window_s": (20.0 / _T0, 0, -1),         # 0.8 L/U0
+    "min_converge_s": (10.0 / _T0, 0, -1),            # 0.4 L/U0
+    "diff_window_s": (4.0 / _T0, 0, -1),              # 0.16 L/U0
+    "surge_diff_window_s": (5.0 / _T0, 0, -1),        # 0.2 L/U0
+    "usable_window_s": (30.0 / _T0, 0, -1),           # 1.2 L/U0
+    "usable_check_s": (10.0 / _T0, 0, -1),            # 0.4 L/U0
+    "usable_max_growth_1ps": (0.01 * _T0, 0, 1),      # 0.25 per L/U0
+}
+# forgetting memories T_f = h / (1 - lambda) (docs/design.md sec. 5) in L/U0: the thesis'
+# lambda 0.99 (lateral) and 0.995 (surge) at h = 0.2 s are 20 s and 40 s, exactly so again
+_FORGET_LU = 0.8
+_SURGE_FORGET_LU = 1.6
+
 
 @dataclass
 class IdentConfig:
@@ -109,14 +130,24 @@ class IdentConfig:
     (module docstring): nonlinear surge (eq. 2.6) with v^2 and u|n|, the nonlinear steering
     terms, the regression integrated over 4 s (5 s surge). The thesis' own linear one-step
     model is ``lateral_terms=(), surge_terms=(), diff_window_s=0, surge_diff_window_s=0``
-    (and ``surge="constant"`` for its first verification cases)."""
+    (and ``surge="constant"`` for its first verification cases).
+
+    Scale-free settings (docs/design.md sec. 3b): the speed threshold, the convergence,
+    integration and usability windows, the growth limit and the forgetting memory are left
+    unset (None); ``resolved()`` derives them from ``length_m`` and ``u0_mps`` (``SCALED``):
+    speeds in U0, times in L/U0, so the containership (L/U0 = 25 s) keeps exactly its former
+    figures (0.5 m/s, 20 s, 4 s, 30 s, ...) and a Froude-scaled model (1:s) gets them times
+    sqrt(1/s). The forgetting factors follow from the memory T_f = h / (1 - lambda)
+    (docs/design.md sec. 5): ``lam`` from ``forget_LU`` (0.8 L/U0, lambda 0.99 at h = 0.2 s),
+    ``surge_lam`` from ``surge_forget_LU`` (1.6 L/U0, 0.995). A value set here wins."""
 
     model: str = "sway_roll_yaw"     # yaw | sway_yaw | sway_roll_yaw
     surge: str = "nonlinear"         # constant | nonlinear (table 4.4 case 1 / 2)
     length_m: float = 175.0          # prime-I length L (the lead may copy ship.length_m here)
     u0_mps: float = 7.0              # service speed U0 (eq. 4.13; reporting of F, G at U0)
     h_s: float = 0.2                 # estimator / model step
-    lam: float = 0.99
+    lam: float | None = None         # None: 1 - h_s / (forget_LU L/U0); containership 0.99
+    forget_LU: float = _FORGET_LU    # lateral forgetting memory T_f (L/U0)
     nc: int = 5
     p0: float = 5000.0
     forgetting: str = "directional"  # exponential | directional (no inverse) | directional_thesis
@@ -127,29 +158,30 @@ class IdentConfig:
     bias_v: bool = True
     bias_p: bool = True
     bias_r: bool = True
-    surge_lam: float = 0.995
+    surge_lam: float | None = None   # None: from surge_forget_LU; containership 0.995
+    surge_forget_LU: float = _SURGE_FORGET_LU  # surge forgetting memory T_f (L/U0)
     surge_nc: int = 0
     surge_forgetting: str = "directional"
     surge_conditional: bool = False
     n_ref_rpm: float = 70.0          # scale of the |n|n regressor (numerics only)
-    min_speed_mps: float = 0.5       # prime-I undefined near U = 0: skip
+    min_speed_mps: float | None = None  # prime-I undefined near U = 0: skip; containership 0.5
     max_gap_factor: float = 3.0      # a step longer than this x h_s restarts the regression chain
-    converge_window_s: float = 20.0  # eigenvalues steady over this window ...
+    converge_window_s: float | None = None  # containership 20 s; eigenvalues steady over this window ...
     converge_tol: float = 0.05       # ... to this relative change -> converged
-    min_converge_s: float = 10.0
+    min_converge_s: float | None = None  # containership 10 s
     input_hold: str = "mean"         # zoh: delta[k-1]; mean: (delta[k-1] + delta[k]) / 2 (servo moves in a step)
     roll_row: str = "trapezoid"      # a-priori phi row in the augmented F: euler [0 tau 0 1] | trapezoid
     # nonlinear steering terms (LATERAL_TERMS), thesis ch. VI; () = the thesis' linear model
     lateral_terms: tuple[str, ...] = ("|v|v", "|r|r", "|v|r", "|r|v", "phi_U2")
     surge_terms: tuple[str, ...] = ("vv", "un")   # extra surge terms (SURGE_EXTRA); () = eq. 2.6
-    diff_window_s: float = 4.0       # lateral regression integrated over this window (0 = one-step delta form)
-    surge_diff_window_s: float = 5.0  # surge regression likewise
-    usable_window_s: float = 30.0    # simulation-skill window (usability)
-    usable_check_s: float = 10.0     # ... run every this many seconds
+    diff_window_s: float | None = None  # lateral regression window (0 = one-step delta form); containership 4 s
+    surge_diff_window_s: float | None = None  # surge regression likewise; containership 5 s
+    usable_window_s: float | None = None  # simulation-skill window (usability); containership 30 s
+    usable_check_s: float | None = None   # ... run every this many seconds; containership 10 s
     usable_set_skill: float = 0.5    # model / persistence RMS error below this (twice) sets usable
     usable_clear_skill: float = 1.0  # ... above this (twice: worse than persistence) clears it
     usable_min_change: float = 0.01  # prime-I RMS change (all outputs) a window needs to be judged
-    usable_max_growth_1ps: float = 0.01   # a mode growing faster than this is not usable
+    usable_max_growth_1ps: float | None = None  # a mode growing faster than this is not usable; containership 0.01 1/s
     usable_dwell_LU: float = 10.0    # at most one skill-driven usable/not-usable change per this many L/U0
     structure_switch_LU: float = 4.0  # the sensors support another structure for this long (L/U0) -> switch
 
@@ -168,25 +200,48 @@ class IdentConfig:
             raise ValueError("identify.surge must be 'constant' or 'nonlinear'")
         if self.length_m <= 0 or self.u0_mps <= 0 or self.h_s <= 0:
             raise ValueError("identify.length_m, u0_mps and h_s must be positive")
-        if not (self.diff_window_s >= 0 and self.surge_diff_window_s >= 0):
+        if not (self.forget_LU > 0 and self.surge_forget_LU > 0):
+            raise ValueError("identify.forget_LU and surge_forget_LU must be positive")
+        r = self.resolved()
+        if not (r.diff_window_s >= 0 and r.surge_diff_window_s >= 0):
             raise ValueError("identify.diff_window_s and surge_diff_window_s must be >= 0")
+
+    def resolved(self, scale: ShipScale | None = None) -> IdentConfig:
+        """A copy with every unset figure derived from ``scale`` (default: this config's own
+        ``length_m`` and ``u0_mps``); the forgetting factors from their memories in L/U0."""
+        sc = scale or ShipScale(self.length_m, self.u0_mps)
+        r = resolve_scaled(self, SCALED, sc)
+        fill = {}
+        if r.lam is None:
+            fill["lam"] = 1.0 - r.h_s / sc.to_si(r.forget_LU, 0, -1)
+        if r.surge_lam is None:
+            fill["surge_lam"] = 1.0 - r.h_s / sc.to_si(r.surge_forget_LU, 0, -1)
+        return dataclasses.replace(r, **fill) if fill else r
 
     @property
     def diff_steps(self) -> int:
         """Steps m of the integrated lateral regression (1 = the one-step delta form)."""
-        return max(1, int(round(self.diff_window_s / self.h_s)))
+        w = self.resolved().diff_window_s
+        assert w is not None
+        return max(1, int(round(w / self.h_s)))
 
     @property
     def surge_diff_steps(self) -> int:
-        return max(1, int(round(self.surge_diff_window_s / self.h_s)))
+        w = self.resolved().surge_diff_window_s
+        assert w is not None
+        return max(1, int(round(w / self.h_s)))
 
     def lateral_els(self) -> ElsConfig:
-        return ElsConfig(lam=self.lam, nc=self.nc, p0=self.p0, forgetting=self.forgetting,
+        lam = self.resolved().lam
+        assert lam is not None
+        return ElsConfig(lam=lam, nc=self.nc, p0=self.p0, forgetting=self.forgetting,
                          conditional=self.conditional, reset_cond=self.reset_cond,
                          reset_add=self.reset_add, check_every=self.check_every)
 
     def surge_els(self) -> ElsConfig:
-        return ElsConfig(lam=self.surge_lam, nc=self.surge_nc, p0=self.p0,
+        lam = self.resolved().surge_lam
+        assert lam is not None
+        return ElsConfig(lam=lam, nc=self.surge_nc, p0=self.p0,
                          forgetting=self.surge_forgetting, conditional=self.surge_conditional,
                          reset_cond=self.reset_cond, reset_add=self.reset_add,
                          check_every=self.check_every)
@@ -236,7 +291,7 @@ class Identifier:
     """
 
     def __init__(self, cfg: IdentConfig | None = None, vessel: str = "", richest: str = "") -> None:
-        self.cfg = cfg = cfg if cfg is not None else IdentConfig()
+        self.cfg = cfg = (cfg if cfg is not None else IdentConfig()).resolved()
         self.vessel = vessel
         # structure by sensors: the configured model is the richest one tried; without its
         # inputs (no roll sensor, no sway) the identifier runs the richest one they support

@@ -89,8 +89,8 @@ def identifier_from_dict(cls, d: dict, cfg: IdentConfig | None, vessel: str) -> 
         ident.warm_start = f"refused: {why}"
         return ident
     try:
-        est = [MisoEstimator.from_dict(ld, cfg.lateral_els()) for ld in d["lateral"]]
-        surge = MisoEstimator.from_dict(d["surge"], cfg.surge_els()) if ident.surge_est is not None else None
+        est = [MisoEstimator.from_dict(ld, ident.cfg.lateral_els()) for ld in d["lateral"]]
+        surge = MisoEstimator.from_dict(d["surge"], ident.cfg.surge_els()) if ident.surge_est is not None else None
         n_updates = int(d.get("n_updates", 0))
     except (KeyError, TypeError, ValueError) as e:
         ident.warm_start = f"refused: unreadable model file ({e})"
