@@ -2,6 +2,8 @@
 path scores ~0, one shifted by a known distance scores that distance, and a prediction made
 between two forks is scored only when the helm did not move in between."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,14 @@ def test_prediction_across_a_helm_order_is_not_scored(run, tmp_path):
     _write(tmp_path / "p.jsonl", [p_ok, p_bad])
     sc = score(tmp_path / "p.jsonl", d / "held.csv", d / "truth.csv", warmup_s=0.0)
     assert sc.n == 1 and sc.times_s == [pytest.approx(58.0)]
+
+
+def test_withheld_max_roll_is_not_a_nan_median():
+    """A max roll withheld as NaN (unbounded interval) is left out of the roll statistics and
+    counted, instead of turning the median into NaN."""
+    from companion.eval.scoring import Score, format_score
+
+    sc = Score(n=4, roll_err_deg=[0.5, math.nan, 1.5, math.nan])
+    text = format_score(sc)
+    assert "median 1.00 deg" in text and "2 of 4 instants" in text
+    assert "no max roll published on 2 instants" in format_score(Score(n=2, roll_err_deg=[math.nan] * 2))

@@ -136,9 +136,14 @@ def format_score(sc: Score, length_m: float = 175.0) -> str:
         meds = [sc.median(name, h) for h in HORIZONS_S]
         lines.append(f"{name:10s} " + " ".join(f"{m:8.1f}" for m in meds)
                      + f" {sc.p95(name, 120.0):9.1f} {meds[-1] / length_m:6.3f}")
-    if sc.roll_err_deg:
-        lines.append(f"max-roll error (model): median {np.median(sc.roll_err_deg):.2f} deg, "
-                     f"p95 {np.percentile(sc.roll_err_deg, 95):.2f} deg")
+    roll_err = np.asarray(sc.roll_err_deg, dtype=float)
+    published = roll_err[np.isfinite(roll_err)]  # max roll is withheld (NaN) when its interval is unbounded
+    if published.size:
+        lines.append(f"max-roll error (model): median {np.median(published):.2f} deg, "
+                     f"p95 {np.percentile(published, 95):.2f} deg "
+                     f"({published.size} of {roll_err.size} instants with a published max roll)")
+    elif roll_err.size:
+        lines.append(f"max-roll error (model): no max roll published on {roll_err.size} instants")
     m, c = sc.median("model", 120.0), sc.median("ctrv", 120.0)
     if m > 0 and math.isfinite(c):
         lines.append(f"constant-turn-rate / model median 120 s error: {c / m:.1f}x")
