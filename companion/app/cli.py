@@ -36,6 +36,8 @@ def _load(args):
             setattr(out, name, v)
     if getattr(args, "clock", None):
         cfg.links.clock = args.clock
+    if getattr(args, "web", None):
+        cfg.display.web = args.web
     return cfg
 
 
@@ -48,6 +50,9 @@ def _add_output_args(p):
     p.add_argument("--clock", choices=("receive", "source"),
                    help="time base: receive time (live ship) or the sender's clock (TAG c:, SYSTEM_TIME)")
     p.add_argument("--quiet", action="store_true", help="no status line (for services)")
+    p.add_argument("--web", metavar="HOST:PORT",
+                   help="serve the live page (docs/display.md), e.g. 127.0.0.1:8080; "
+                        "0.0.0.0:8080 shows it to the whole network")
 
 
 def cmd_config(args) -> int:
@@ -71,8 +76,12 @@ def cmd_replay(args) -> int:
     ident_state = None
     if args.model_file:
         ident_state = json.loads(Path(args.model_file).read_text())
+    if args.speed is not None and not args.speed > 0:
+        print(f"{PROG} replay: --speed must be positive (e.g. 20 for 20x real time)", file=sys.stderr)
+        return 2
+    speed = args.speed if args.speed is not None else (1.0 if cfg.display.web else 0.0)
     try:
-        r = replay(cfg, args.logs, progress=not args.quiet, ident_state=ident_state)
+        r = replay(cfg, args.logs, progress=not args.quiet, ident_state=ident_state, speed=speed)
     except ReplayError as e:
         print(f"{PROG} replay: {e}", file=sys.stderr)
         return 2
@@ -135,7 +144,7 @@ def cmd_trial(args) -> int:
 def cmd_demo(args) -> int:
     from companion.app.demo import run_demo
     return run_demo(out_dir=Path(args.out), duration_s=args.duration, speedup=args.speedup,
-                    scenario=args.scenario, quiet=args.quiet)
+                    scenario=args.scenario, quiet=args.quiet, web="" if args.no_web else args.web)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -163,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("replay", help="replay tlogs / NMEA logs through the same pipeline, as fast as possible")
     pp.add_argument("logs", nargs="+", metavar="LOG", help=".tlog, TAG-block / Signal K / bare NMEA log")
     pp.add_argument("--model-file", metavar="JSON", help="start from a saved model (default: fresh)")
+    pp.add_argument("--speed", type=float, metavar="X",
+                    help="log seconds per wall second (default: as fast as possible; 1 with --web)")
     _add_output_args(pp)
     pp.set_defaults(func=cmd_replay)
 
@@ -187,6 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     pd.add_argument("--speedup", type=float, default=25.0, metavar="X", help="simulation speed-up (default 25)")
     pd.add_argument("--scenario", default="thesis", help="sim-bridge scenario (default thesis)")
     pd.add_argument("--quiet", action="store_true")
+    pd.add_argument("--web", default="127.0.0.1:8080", metavar="HOST:PORT",
+                    help="where to serve the live page (default 127.0.0.1:8080)")
+    pd.add_argument("--no-web", dest="no_web", action="store_true", help="no live page")
     pd.set_defaults(func=cmd_demo)
 
     pl = sub.add_parser("plot", help="PNG plots: params CSV (thesis fig. 5.8-5.13) or predictions")

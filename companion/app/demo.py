@@ -30,7 +30,7 @@ def _free_port(kind=socket.SOCK_STREAM) -> int:
 
 
 def run_demo(out_dir: Path, duration_s: float = 720.0, speedup: float = 25.0,
-             scenario: str = "thesis", quiet: bool = False) -> int:
+             scenario: str = "thesis", quiet: bool = False, web: str = "") -> int:
     from companion.app.live import run_live
     from companion.eval import PlotsUnavailable
     from companion.eval.plots import plot_params
@@ -59,6 +59,14 @@ def run_demo(out_dir: Path, duration_s: float = 720.0, speedup: float = 25.0,
     cfg.outputs.predictions = str(files["pred"])
     cfg.outputs.params_csv = str(files["params"])
     cfg.outputs.model_file = str(files["model"])
+    if web:
+        from companion.display.server import free_to_serve
+        why = free_to_serve(web)
+        if why:
+            print(f"demo: no live page ({why}); give --web HOST:PORT or --no-web", file=sys.stderr)
+        else:
+            cfg.display.web = web
+            cfg.display.publish_hz = 2.0   # the demo runs at speed-up: keep the page lively
     print(f"demo: containership '{scenario}' for {duration_s:.0f} simulated s at {speedup:g}x "
           f"(~{duration_s / speedup:.0f} s), outputs in {out_dir}/", file=sys.stderr)
     with open(files["bridge_log"], "w") as blog:

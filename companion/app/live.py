@@ -343,6 +343,17 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     if err:
         print(f"companion run: {err}", file=sys.stderr)
         return 2
+    web = None
+    if cfg.display.web:  # the live page (docs/display.md): asked for, so a failure stops here
+        from companion.display.sink import WebAddressError, WebSink
+        try:
+            web = WebSink(cfg)
+        except WebAddressError as e:
+            print(f"companion run: {e}", file=sys.stderr)
+            sinks.close()
+            recorder.close()
+            return 2
+        sinks.add(web)
     try:
         links = LiveLinks(cfg, signing_key=key)
     except (LinkUrlError, ValueError, OSError) as e:
@@ -355,6 +366,8 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     model_path = (Path(out.model_file) if out.model_file else
                   default_model_file(vessel_identity(cfg, cfg.links.sysid or cfg.mavlink_in.vehicle_sysid)))
     pipe = _make_pipeline(cfg, model_path, fresh)
+    if web is not None:
+        web.bind(pipe)
     session = LiveSession(cfg, pipe, links, sinks, recorder, model_path, StatusLine(quiet), signing_key=key)
     old_term = None
     if threading.current_thread() is threading.main_thread():

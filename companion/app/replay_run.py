@@ -11,12 +11,35 @@ from companion.engine.sinks import Sinks
 from companion.io.replay import iter_records
 
 
+def _pace(t_wall_due: float) -> None:
+    """Sleep until ``t_wall_due`` (perf_counter time)."""
+    ahead = t_wall_due - time.perf_counter()
+    if ahead > 0:
+        time.sleep(ahead)
+
+
 def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None,
-           until_offset_s: float | None = None) -> dict:
+           until_offset_s: float | None = None, speed: float = 0.0) -> dict:
     """Replay ``paths`` (tlogs / NMEA logs) with ``cfg``; returns a summary dict. With
-    ``until_offset_s`` the replay stops that many seconds after the first record."""
+    ``until_offset_s`` the replay stops that many seconds after the first record.
+
+    ``speed`` > 0 paces the replay at that many log seconds per wall second (for watching it
+    on the live page, ``display.web``); 0 runs as fast as the CPU allows. The outputs are the
+    same either way."""
+    web = None
+    if cfg.display.web:
+        from companion.display.sink import WebSink
+        web = WebSink(cfg)   # WebAddressError (a ValueError): one line from the CLI
     pipe = Pipeline(cfg, ident_state)
-    sinks = Sinks(cfg.outputs, sysid=cfg.links.sysid or 1)
+    try:
+        sinks = Sinks(cfg.outputs, sysid=cfg.links.sysid or 1)
+    except BaseException:
+        if web is not None:
+            web.close()
+        raise
+    sinks.add(web)
+    if web is not None:
+        web.bind(pipe)
     stats: dict = {}
     n = 0
     t_wall0 = time.perf_counter()
@@ -30,6 +53,8 @@ def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None,
             if until_offset_s is not None and rec.t_s - t_first > until_offset_s:
                 break
             t_last = rec.t_s
+            if speed > 0:
+                _pace(t_wall0 + (rec.t_s - t_first) / speed)
             if rec.kind == "tick":
                 ev = pipe.advance(rec.t_s)
             elif rec.kind == "nmea":
