@@ -123,7 +123,8 @@ def test_page_shows_the_companions_predictions_live(tmp_path):
         assert abs(float(tf1.split("rotate(")[1].split(")")[0]) + hdg) < 5.0
         k8 = float(tf1.split("scale(")[1].split(")")[0])
         js("const z = document.getElementById('zoom'); z.value = '2'; z.dispatchEvent(new Event('change'))")
-        k2 = float(js("return document.getElementById('world').getAttribute('transform')").split("scale(")[1].split(")")[0])
+        tf2 = js("return document.getElementById('world').getAttribute('transform')")
+        k2 = float(tf2.split("scale(")[1].split(")")[0])
         assert k2 / k8 == pytest.approx(4.0, rel=1e-3)
         js("const z = document.getElementById('zoom'); z.value = '8'; z.dispatchEvent(new Event('change'))")
         driver.find_element("id", "orient").click()

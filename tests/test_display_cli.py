@@ -9,7 +9,7 @@ import sys
 import time
 import urllib.request
 
-from e2e_util import child_env, free_port, need, wait_for
+from e2e_util import child_env, free_port, need
 
 
 def test_bad_web_address_is_one_line(tmp_path):
@@ -17,7 +17,8 @@ def test_bad_web_address_is_one_line(tmp_path):
                         "--web", "somewhere:http", "--quiet"], capture_output=True, text=True, timeout=60,
                        env=child_env(tmp_path))
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == ["companion run: bad --web 'somewhere:http': give HOST:PORT, e.g. 127.0.0.1:8080"]
+    assert r.stderr.strip().splitlines() == [
+        "companion run: bad --web 'somewhere:http': give HOST:PORT, e.g. 127.0.0.1:8080"]
 
 
 def test_replay_with_web_runs_at_the_chosen_speed_and_serves_frames(tmp_path):

@@ -137,7 +137,7 @@ def test_module_in_a_real_mavproxy_decodes_the_companions_paths(tmp_path):
         procs.stop_all()
     records = {round(d["t"], 3): d for d in (json.loads(x) for x in pred.read_text().splitlines() if x.strip())}
     matched = 0
-    for (n, seq, t, pts, lat, lon, model, valid, port, stbd, kinds, poly) in _STATUS.findall(out):
+    for (_n, _seq, t, pts, lat, lon, model, valid, port, stbd, kinds, poly) in _STATUS.findall(out):
         rec = records.get(round(float(t), 3))
         assert rec is not None, f"MAVProxy decoded a path at t={t} the companion did not write"
         end = min(rec["path"], key=lambda q: abs(q[0] - 120.0))
