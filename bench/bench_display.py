@@ -29,7 +29,11 @@ if (!window.__bench) {
   const r0 = window.render;
   window.render = function () { const a = performance.now(); r0(); window.__bench.render.push(performance.now() - a); };
   let last = performance.now();
-  setInterval(() => { const now = performance.now(); window.__bench.lag = Math.max(window.__bench.lag, now - last - 100); last = now; }, 100);
+  setInterval(() => {
+    const now = performance.now();
+    window.__bench.lag = Math.max(window.__bench.lag, now - last - 100);
+    last = now;
+  }, 100);
 }
 """
 TAKE_JS = """const b = window.__bench, out = {render: b.render.slice(), lag: b.lag, frames: S.frames, t: S.t,
@@ -64,8 +68,9 @@ def main() -> int:
     sim_s = args.minutes * 60.0 * args.speed + 120.0
     if not args.log:
         t0 = time.time()
-        subprocess.run([sys.executable, "-m", "sim_bridge", "run", "--scenario", "zigzag20", "--duration", f"{sim_s:.0f}",
-                        "--fast", "--waves", "--current", "290,1.5", "--start-epoch", f"{EPOCH:.0f}",
+        subprocess.run([sys.executable, "-m", "sim_bridge", "run", "--scenario", "zigzag20",
+                        "--duration", f"{sim_s:.0f}", "--fast", "--waves", "--current", "290,1.5",
+                        "--start-epoch", f"{EPOCH:.0f}",
                         "--nmea-log", str(log)], check=True, stdout=subprocess.DEVNULL)
         print(f"# log: {sim_s:.0f} simulated s, {log.stat().st_size / 1e6:.0f} MB, made in {time.time() - t0:.0f} s",
               flush=True)
