@@ -61,6 +61,7 @@ def test_page_shows_the_companions_predictions_live(tmp_path):
     driver = None
     nmea_port, web_port = free_port("udp"), free_port("tcp")
     pred = tmp_path / "p.jsonl"
+    comp = None
     try:
         comp = procs.start("companion", [
             need("companion"), "run", "--nmea", f"udpin:127.0.0.1:{nmea_port}", "--mavlink", "",
@@ -91,8 +92,9 @@ def test_page_shows_the_companions_predictions_live(tmp_path):
                         document.getElementById('roll-port').textContent,
                         Number(document.getElementById('ticks').dataset.count)]""")
             t, n_pts, port, stbd, port_text, ticks = got
-            rec = predictions_by_t(pred).get(round(t, 2))
-            assert rec is not None, f"page shows a prediction at t={t} the file does not hold"
+            # the page may show the line the companion is still writing: wait for it whole
+            rec = wait_for(lambda t=t: predictions_by_t(pred).get(round(t, 2)), 5.0,
+                           what=f"the prediction at t={t} the page shows, in the file")
             assert n_pts == len(rec["path"]) and n_pts > 10
             assert float(port) == pytest.approx(rec["max_roll_port_deg"], abs=1e-3)
             assert float(stbd) == pytest.approx(rec["max_roll_stbd_deg"], abs=1e-3)
@@ -135,6 +137,10 @@ def test_page_shows_the_companions_predictions_live(tmp_path):
         driver.save_screenshot(str(shots / "display_end.png"))
         assert js("return document.getElementById('model-state').textContent").startswith("model:")
         assert comp.alive(), comp.stderr()[-2000:]
+    except Exception:
+        if comp is not None:
+            print("companion stderr:\n", comp.stderr()[-3000:])
+        raise
     finally:
         if driver is not None:
             driver.quit()

@@ -102,7 +102,8 @@ function render() {
   S.dirty = false;
   const own = S.own, pred = S.pred;
   const anchor = (own && fin(own.lat)) ? own : (pred && fin(pred.lat) ? pred : null);
-  if (anchor && !S.ref) setRef(anchor.lat, anchor.lon);
+  // the flat-earth frame follows the ship: re-anchored 20 km away (an hour at 20x sails far)
+  if (anchor && (!S.ref || Math.hypot(...xy(anchor.lat, anchor.lon)) > 20000)) setRef(anchor.lat, anchor.lon);
   if (S.t !== null) $("clock").textContent = new Date(S.t * 1000).toISOString().substr(11, 8) + " UTC";
   drawPanels();
   if (!S.ref || !anchor) return;
