@@ -10,7 +10,9 @@ simulated time and at the end go to the test's tmp folder (``DISPLAY_SHOTS=DIR``
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -30,7 +32,7 @@ pytestmark = [pytest.mark.timeout(180),
                                  reason="needs Debian's chromium and chromium-driver (.ci/run installs them)")]
 
 
-def make_driver(user_dir: Path, width: int = 1400, height: int = 900):
+def make_driver(user_dir: Path, width: int = 1400, height: int = 1080):
     webdriver = pytest.importorskip("selenium.webdriver")
     from selenium.webdriver.chrome.service import Service
     opts = webdriver.ChromeOptions()
@@ -130,6 +132,24 @@ def test_page_shows_the_companions_predictions_live(tmp_path):
         assert k2 / k8 == pytest.approx(4.0, rel=1e-3)
         js("const z = document.getElementById('zoom'); z.value = '8'; z.dispatchEvent(new Event('change'))")
         driver.find_element("id", "orient").click()
+        # ---- chart tiles when a tile URL is set: the tile holding own ship is drawn under it
+        assert int(js("return document.querySelectorAll('#grid line').length")) > 4   # metric grid
+        tiles = js(f"""S.tiles = 'http://127.0.0.1:{web_port}/tiles/{{z}}/{{x}}/{{y}}.png'; render();
+            const c = xy(S.own.lat, S.own.lon);
+            return [S.own.lat, S.own.lon, document.querySelectorAll('#grid line').length,
+                    Array.from(document.querySelectorAll('#tiles image')).map(i => [i.getAttribute('href'),
+                        +i.getAttribute('x') <= c[0] && c[0] <= +i.getAttribute('x') + +i.getAttribute('width') &&
+                        +i.getAttribute('y') <= c[1] && c[1] <= +i.getAttribute('y') + +i.getAttribute('height')])]""")
+        lat, lon, n_grid, images = tiles
+        assert n_grid == 0 and 1 <= len(images) <= 64
+        under = [href for href, holds in images if holds]
+        assert len(under) == 1
+        z, x, y = (int(v) for v in re.fullmatch(r".*/tiles/(\d+)/(\d+)/(\d+)\.png", under[0]).groups())
+        assert 14 <= z <= 18
+        n = 2 ** z   # the standard slippy-map tile index of own ship's position
+        assert x == int((lon + 180.0) / 360.0 * n)
+        assert y == int((1.0 - math.asinh(math.tan(math.radians(lat))) / math.pi) / 2.0 * n)
+        js("S.tiles = ''; render()")
         plots = js("return ['plot-eig', 'plot-nomoto', 'plot-error'].map(id => "
                    "Number(document.getElementById(id).dataset.points || 0))")
         assert all(n > 0 for n in plots), plots
