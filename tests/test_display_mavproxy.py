@@ -21,6 +21,7 @@ import pytest
 from companion.core.geo import LocalFrame
 from companion.formats.advisory import AdvisoryConfig, AdvisoryEncoder
 from companion.formats.predictions import Prediction
+from companion.formats.predpath_decode import decode_predpath
 from e2e_util import MavListener, Procs, child_env, free_port, metres_between, need, wait_for, wait_tcp_listening
 
 mc = pytest.importorskip("companion.display.mavproxy_companion")
@@ -72,16 +73,18 @@ def test_module_draws_the_decoded_path_on_the_map_and_roll_on_the_console():
     mav = mavlink.MAVLink(None, 1, 191)
     for msg in enc.prediction_messages(p, 1000):
         mod.mavlink_packet(mav.decode(bytearray(msg.pack(mav))))   # as received off the wire
+    decoded = decode_predpath(next(m for m in enc.prediction_messages(p, 1000) if m.get_type() == "DEBUG_FLOAT_ARRAY"))
+    ticks = [t for t, *_ in decoded.points[1:] if abs(t / 30.0 - round(t / 30.0)) < 1e-6]
     kinds = [type(o).__name__ for o in mp_map.map.added]
-    assert kinds.count("SlipPolygon") == 1 and kinds.count("SlipCircle") == 1 and kinds.count("SlipLabel") == 4
-    poly = next(o for o in mp_map.map.added if type(o).__name__ == "SlipPolygon")
+    assert kinds.count("SlipCircle") == 1 and kinds.count("SlipLabel") == len(ticks) >= 2
+    poly = next(o for o in mp_map.map.added if o.key == "companion_path")
     by_t = {pt[0]: pt for pt in p.path}
-    assert len(poly.points) == 13   # the start and 12 points at 10 s (PREDPATH layout 1)
-    for k, (la, lo) in enumerate(poly.points):
-        ref = by_t[10.0 * k]
+    assert len(poly.points) == len(decoded.points) >= 7   # the start and the PREDPATH points
+    for (la, lo), (t, *_) in zip(poly.points, decoded.points):
+        ref = by_t[t]   # the prediction's own point at that time
         assert metres_between(la, lo, ref[1], ref[2]) < 0.5
     labels = sorted(o.label for o in mp_map.map.added if type(o).__name__ == "SlipLabel")
-    assert labels == ["120s", "30s", "60s", "90s"]
+    assert labels == sorted(f"{t:.0f}s" for t in ticks)
     circle = next(o for o in mp_map.map.added if type(o).__name__ == "SlipCircle")
     assert metres_between(*circle.latlon, p.path[-1][1], p.path[-1][2]) < 0.5
     assert st.console.status["CompRoll"] == "Roll max P 0.8 S 3.2 deg"   # float32 0.75 -> "0.8"
@@ -94,8 +97,41 @@ def test_module_without_a_map_keeps_what_it_would_draw():
     mod = mc.init(st)
     enc = AdvisoryEncoder(AdvisoryConfig(sysid=1))
     mod.mavlink_packet(enc.predpath(_turning_prediction(5.0)))
-    assert mod.drawn == 0 and len(mod.objects) == 6
-    assert "13 points" in mod.status_text() and "SlipPolygon x1" in mod.status_text()
+    assert mod.drawn == 0 and len(mod.objects) >= 4
+    assert f"{len(mod.path.points)} points" in mod.status_text() and "SlipCircle x1" in mod.status_text()
+
+
+def _decoded_stand_in(**kw):
+    """A decoded path as PREDPATH layout 2 gives it: straight north 600 m, corridor 10 m wide."""
+    frame = LocalFrame(36.6, -121.9)
+    ne = [(100.0 * k, 0.0) for k in range(7)]
+    pts = [(20.0 * k, *frame.to_latlon(n, e), 0.0) for k, (n, e) in enumerate(ne)]
+    base = dict(lat_deg=36.6, lon_deg=-121.9, valid=True, points=pts, ne_m=ne, cross_hw_m=[0.0] + [10.0] * 6,
+                trial=False, trial_id=-1, trial_orders=(math.nan, math.nan, math.nan), model="model",
+                max_roll_port_deg=1.0, max_roll_stbd_deg=2.0, seq=1, t_start_s=0.0)
+    base.update(kw)
+    return types.SimpleNamespace(**base)
+
+
+def test_corridor_edges_and_trial_paths_are_drawn_apart():
+    st, mp_map = _fake_mpstate(with_map=True)
+    mod = mc.init(st)
+    mod.draw(_decoded_stand_in())
+    frame = LocalFrame(36.6, -121.9)
+    edges = {o.key: o for o in mp_map.map.added if "corridor" in o.key}
+    assert set(edges) == {"companion_corridor_port", "companion_corridor_stbd"}
+    for key, east in (("companion_corridor_port", -10.0), ("companion_corridor_stbd", 10.0)):
+        for k, (la, lo) in enumerate(edges[key].points):   # heading north: port is west
+            n, e = frame.to_ned(la, lo)
+            assert n == pytest.approx(100.0 * k, abs=0.01)
+            assert e == pytest.approx(0.0 if k == 0 else east, abs=0.01)
+    main = list(mod.objects)
+    mod.draw(_decoded_stand_in(trial=True, trial_id=2, trial_orders=(20.0, 50.0, 0.0)))
+    assert mod.objects == main   # a trial path does not replace the prediction
+    keys = [o.key for o in mod.trials["companion_trial2_path"]]
+    assert "companion_trial2_label" in keys and all(k.startswith("companion_trial2_") for k in keys)
+    label = next(o for o in mod.trials["companion_trial2_path"] if o.key == "companion_trial2_label")
+    assert label.label == "trial rudder +20 rpm 50"
 
 
 _STATUS = re.compile(r"companion: (\d+) PREDPATH, seq (\d+), t ([\d.]+), (\d+) points, end (-?[\d.]+) (-?[\d.]+), "
@@ -144,8 +180,9 @@ def test_module_in_a_real_mavproxy_decodes_the_companions_paths(tmp_path):
         assert metres_between(float(lat), float(lon), end[1], end[2]) < 1.0
         assert float(port) == pytest.approx(rec["max_roll_port_deg"], abs=0.051)
         assert float(stbd) == pytest.approx(rec["max_roll_stbd_deg"], abs=0.051)
-        assert int(pts) == 13 and int(poly) == 13
-        assert "SlipPolygon x1" in kinds and "SlipCircle x1" in kinds and "SlipLabel x4" in kinds
+        assert int(pts) == int(poly) >= 7
+        n_ticks = sum(1 for k in range(1, int(pts)) if (120 * k / (int(pts) - 1)) % 30 == 0)
+        assert "SlipCircle x1" in kinds and f"SlipLabel x{n_ticks}" in kinds
         assert model in ("model", "ctrv", "dr") and valid in ("0", "1")
         matched += 1
     assert matched >= 3

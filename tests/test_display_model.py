@@ -8,6 +8,7 @@ import http.client
 import json
 import logging
 import math
+import types
 from dataclasses import dataclass, field
 
 import pytest
@@ -145,6 +146,10 @@ def test_corridor_interval_and_trial_paths_are_carried():
     # a later prediction with the same label replaces the trial, one a horizon later drops it
     m.handle([Event("prediction", 1.0, prediction(1.0, 5.0, 40.0, cls=_WithCorridor, trial="port 35"))])
     assert [t["label"] for t in m.frame(full=True)["trials"]] == ["stbd 35", "port 35"]
+    # the answer to a what-if request over MAVLink comes as a 'trial' event with its paths
+    answer = types.SimpleNamespace(predictions=[prediction(2.0, 10.0, -50.0, cls=_WithCorridor, trial="stop engine")])
+    m.handle([Event("trial", 2.0, answer)])
+    assert [t["label"] for t in m.frame(full=True)["trials"]] == ["stbd 35", "port 35", "stop engine"]
     m.handle([Event("prediction", 200.0, prediction(200.0, 1000.0))])
     assert m.frame(full=True)["trials"] == []
 

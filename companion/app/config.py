@@ -33,7 +33,7 @@ class ShipConfig:
 
     name: str = "containership"
     length_m: float = 175.0        # prime-I normalisation length L (docs/design.md sec. 3)
-    beam_m: float = 25.4           # the display's ship outline
+    beam_m: float = 0.0            # the display's ship outline; 0: L / 6.9 (the containership's ratio)
     u0_mps: float = 7.0            # service speed U0
     rudders: int = 1               # 2 for twin-rudder ships (eq. 2.1 superposition)
     shafts: int = 1
@@ -45,8 +45,8 @@ class ShipConfig:
     def __post_init__(self) -> None:
         if self.length_m <= 0 or self.u0_mps <= 0:
             raise ValueError("ship.length_m and ship.u0_mps must be positive (e.g. length_m = 175.0)")
-        if not 0 < self.beam_m < self.length_m:
-            raise ValueError("ship.beam_m must be positive and below length_m (e.g. beam_m = 25.4)")
+        if not 0 <= self.beam_m < self.length_m:
+            raise ValueError("ship.beam_m must be 0 (L / 6.9) or positive and below length_m (e.g. beam_m = 25.4)")
         if self.rudders not in (1, 2) or self.shafts not in (1, 2, 3, 4):
             raise ValueError("ship.rudders must be 1 or 2 and ship.shafts 1..4")
 

@@ -21,12 +21,14 @@ import time
 
 from MAVProxy.modules.lib import mp_module
 
+from companion.core.geo import LocalFrame
 from companion.formats.predpath_decode import decode_named_float, decode_predpath
 
 LAYER = "Companion"
 COLOUR_VALID = (255, 0, 255)
 COLOUR_INVALID = (160, 110, 150)
 TICK_EVERY_S = 30.0
+TRIAL_COLOURS = ((80, 224, 160), (255, 160, 64), (96, 176, 255), (255, 96, 96), (224, 224, 96), (192, 128, 255))
 MODEL_ST_NAMES = {0: "no model", 1: "identified model", 2: "dead reckoning", 3: "constant turn rate"}
 
 
@@ -43,6 +45,7 @@ class CompanionModule(mp_module.MPModule):
         self.paths = 0
         self.values: dict[str, float] = {}
         self.objects: list = []       # slipmap objects of the latest drawing (also without a map)
+        self.trials: dict = {}        # trial paths' objects by key, latest few
         self.drawn = 0                # drawings handed to a real map
         self.last_rx = 0.0
         self.add_command("companion", self.cmd_companion, "companion display", ["status", "clear"])
@@ -80,26 +83,46 @@ class CompanionModule(mp_module.MPModule):
     # ------------------------------------------------------------------ drawing
     def objects_for(self, d) -> list:
         """The slipmap objects for one decoded path: the polyline, a label at every 30 s
-        point and a circle at the end point (radius one tenth of the distance sailed)."""
+        point, a circle at the end point (radius one tenth of the distance sailed) and, where
+        the path carries a corridor (PREDPATH layout 2), its two cross-track edges. A trial
+        manoeuvre's path gets keys and a colour of its own (by request id)."""
         u = _slip()
-        colour = COLOUR_VALID if d.valid else COLOUR_INVALID
+        trial_id = getattr(d, "trial_id", -1) if getattr(d, "trial", False) else None
+        key = "companion" if trial_id is None else f"companion_trial{trial_id}"
+        if trial_id is not None:
+            colour = TRIAL_COLOURS[trial_id % len(TRIAL_COLOURS)]
+        else:
+            colour = COLOUR_VALID if d.valid else COLOUR_INVALID
         latlon = [(la, lo) for (_, la, lo, _) in d.points]
-        objs = [u.SlipPolygon("companion_path", latlon, layer=LAYER, linewidth=2, colour=colour,
-                              showcircles=False)]
-        for k, (t, la, lo, _) in enumerate(d.points):
-            if k and abs(t / TICK_EVERY_S - round(t / TICK_EVERY_S)) < 1e-6:
-                objs.append(u.SlipLabel(f"companion_t{int(round(t))}", (la, lo), f"{t:.0f}s", LAYER, colour))
+        objs = [u.SlipPolygon(f"{key}_path", latlon, layer=LAYER, linewidth=2, colour=colour, showcircles=False)]
+        if trial_id is None:
+            for k, (t, la, lo, _) in enumerate(d.points):
+                if k and abs(t / TICK_EVERY_S - round(t / TICK_EVERY_S)) < 1e-6:
+                    objs.append(u.SlipLabel(f"{key}_t{int(round(t))}", (la, lo), f"{t:.0f}s", LAYER, colour))
+        else:
+            rud, rpm, _ = getattr(d, "trial_orders", (math.nan, math.nan, math.nan))
+            text = "trial" + (f" rudder {rud:+.0f}" if math.isfinite(rud) else "") + \
+                   (f" rpm {rpm:.0f}" if math.isfinite(rpm) else "")
+            objs.append(u.SlipLabel(f"{key}_label", latlon[-1], text, LAYER, colour))
         n, e = d.ne_m[-1] if d.ne_m else (0.0, 0.0)
         radius = max(10.0, 0.1 * math.hypot(n, e))
-        objs.append(u.SlipCircle("companion_end", LAYER, latlon[-1], radius, colour, 2))
+        objs.append(u.SlipCircle(f"{key}_end", LAYER, latlon[-1], radius, colour, 2))
+        for side, edge in zip(("port", "stbd"), corridor_edges(d)):
+            objs.append(u.SlipPolygon(f"{key}_corridor_{side}", edge, layer=LAYER, linewidth=1, colour=colour,
+                                      showcircles=False))
         return objs
 
     def draw(self, d) -> None:
-        self.objects = self.objects_for(d)
+        objs = self.objects_for(d)
+        if getattr(d, "trial", False):
+            self.trials[objs[0].key] = objs
+            self.trials = dict(list(self.trials.items())[-len(TRIAL_COLOURS):])
+        else:
+            self.objects = objs
         mp = self.module("map")
         if mp is None or getattr(mp, "map", None) is None:
             return
-        for obj in self.objects:
+        for obj in objs:
             mp.map.add_object(obj)
         self.drawn += 1
 
@@ -108,6 +131,7 @@ class CompanionModule(mp_module.MPModule):
         if mp is not None and getattr(mp, "map", None) is not None:
             mp.map.add_object(_slip().SlipClearLayer(LAYER))
         self.objects = []
+        self.trials = {}
 
     # ------------------------------------------------------------------ text
     def roll_text(self) -> str:
@@ -140,6 +164,25 @@ class CompanionModule(mp_module.MPModule):
                 f"{self.roll_text()}; {self.model_text()}; map objects "
                 + ", ".join(f"{k} x{n}" for k, n in sorted(kinds.items()))
                 + f" (polygon {len(poly.points) if poly else 0} points); drawn on a map {self.drawn}")
+
+
+def corridor_edges(d) -> list:
+    """The corridor's port and starboard edges as lat/lon lists (cross-track half-widths
+    across the path's direction), or [] when the decoded path carries no corridor."""
+    cross = list(getattr(d, "cross_hw_m", None) or [])
+    ne = d.ne_m
+    if len(cross) != len(ne) or len(ne) < 2 or not any(math.isfinite(c) and c > 0 for c in cross):
+        return []
+    frame = LocalFrame(d.lat_deg, d.lon_deg)
+    port, stbd = [], []
+    for k, ((n, e), c) in enumerate(zip(ne, cross)):
+        (n0, e0), (n1, e1) = ne[max(0, k - 1)], ne[min(len(ne) - 1, k + 1)]
+        ln = math.hypot(n1 - n0, e1 - e0) or 1.0
+        pn, pe = (e1 - e0) / ln, -(n1 - n0) / ln        # unit normal to port
+        c = c if math.isfinite(c) else 0.0
+        port.append(frame.to_latlon(n + c * pn, e + c * pe))
+        stbd.append(frame.to_latlon(n - c * pn, e - c * pe))
+    return [port, stbd]
 
 
 def init(mpstate):

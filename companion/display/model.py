@@ -142,6 +142,9 @@ class DisplayModel:
             elif e.kind == "status":
                 text, warning = e.payload
                 self.status.add([_r(e.t_s, 2), str(text)[:120], bool(warning)])
+            elif e.kind == "trial":   # the answer to a what-if request: one path per order set
+                for p in list(getattr(e.payload, "predictions", ()) or ())[:TRIALS_MAX]:
+                    self._on_trial(p, getattr(p, "trial", "") or "trial")
 
     def _on_state(self, s) -> None:
         self.state = s
@@ -164,9 +167,8 @@ class DisplayModel:
 
     def _on_prediction(self, p) -> None:
         label = getattr(p, "trial", "")
-        if label:   # a trial manoeuvre ("what if"): drawn beside the prediction, latest per label
-            row = self._trial_row(p, label)
-            self.trials = [t for t in self.trials if t["label"] != row["label"]][-(TRIALS_MAX - 1):] + [row]
+        if label:   # a trial manoeuvre ("what if"): drawn beside the prediction
+            self._on_trial(p, label)
             return
         self.prediction = p
         self.ctrv_path = None
@@ -184,6 +186,11 @@ class DisplayModel:
                 pt = p.point_at(off)
                 if pt is not None and abs(pt[0] - off) < 1.0 and math.isfinite(pt[1]):
                     dq.append(_Pending(p.t + pt[0], pt[1], pt[2]))
+
+    def _on_trial(self, p, label: str) -> None:
+        """Latest trial path per label, at most TRIALS_MAX."""
+        row = self._trial_row(p, label)
+        self.trials = [t for t in self.trials if t["label"] != row["label"]][-(TRIALS_MAX - 1):] + [row]
 
     @staticmethod
     def _trial_row(p, label: str) -> dict:
@@ -225,7 +232,7 @@ class DisplayModel:
              "trials": self.trials, "model": self._model(), "health": self._health()}
         if full:
             f["ship"] = {"name": self.ship.name, "length_m": self.ship.length_m,
-                         "beam_m": getattr(self.ship, "beam_m", self.ship.length_m / 7.0),
+                         "beam_m": getattr(self.ship, "beam_m", 0.0) or self.ship.length_m / 6.9,
                          "u0_mps": self.ship.u0_mps}
             f["roll_limit_deg"] = self.cfg.roll_limit_deg
             f["tiles"] = self.cfg.tiles
