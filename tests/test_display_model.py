@@ -14,19 +14,25 @@ from dataclasses import dataclass, field
 import pytest
 
 from companion.app.config import Config
+from companion.core.events import ParamsEvent, PredictionEvent, StateEvent, StatusEvent, TrialEvent
 from companion.core.geo import LocalFrame
 from companion.core.state import ShipState
 from companion.display.config import DisplayConfig
 from companion.display.model import DisplayModel
 from companion.display.server import WebAddressError, WebServer, free_to_serve, parse_web_address
 from companion.display.sink import WebSink
-from companion.engine.pipeline import Event
 from companion.formats.predictions import Prediction
 
 LAT0, LON0 = 36.6, -121.9
 FRAME = LocalFrame(LAT0, LON0)
 ALL_VALID = frozenset({"lat_deg", "lon_deg", "psi_rad", "r_radps", "phi_rad", "delta_rad", "n_rpm",
                        "vn_mps", "ve_mps", "u_mps", "v_mps", "sog_mps", "cog_rad"})
+
+
+def feed(consumer, events) -> None:
+    """Events one at a time, as companion.engine.sinks.Sinks hands them."""
+    for e in events:
+        consumer.handle(e)
 
 
 def state(t: float, north_m: float, east_m: float = 0.0, valid=ALL_VALID) -> ShipState:
@@ -52,11 +58,11 @@ def straight_run(model: DisplayModel, seconds: float, offset_m: float = 0.0, rat
     n = int(seconds * rate_hz)
     for k in range(n):
         t = k / rate_hz
-        ev = [Event("state", t, state(t, 5.0 * t))]
+        ev = [StateEvent(t, state(t, 5.0 * t))]
         if k % int(rate_hz) == 0:
-            ev.append(Event("prediction", t, prediction(t, 5.0 * t, offset_m)))
-            ev.append(Event("params", t, {"converged": 1.0, "usable": 1.0, "eig1_re": 0.9, "K_nomoto_1ps": 0.05}))
-        model.handle(ev)
+            ev.append(PredictionEvent(t, prediction(t, 5.0 * t, offset_m)))
+            ev.append(ParamsEvent(t, {"converged": 1.0, "usable": 1.0, "eig1_re": 0.9, "K_nomoto_1ps": 0.05}))
+        feed(model, ev)
 
 
 def new_model(**kw) -> DisplayModel:
@@ -96,26 +102,26 @@ def test_histories_are_bounded_and_deltas_rebuild_the_full_frame():
 def straight_run_from(m: DisplayModel, t0: float, seconds: float) -> None:
     for k in range(int(seconds * 5)):
         t = t0 + k / 5.0
-        ev = [Event("state", t, state(t, 5.0 * t))]
+        ev = [StateEvent(t, state(t, 5.0 * t))]
         if k % 5 == 0:
-            ev += [Event("prediction", t, prediction(t, 5.0 * t)),
-                   Event("params", t, {"converged": 0.0, "usable": 1.0, "eig1_re": 0.9})]
-        m.handle(ev)
+            ev += [PredictionEvent(t, prediction(t, 5.0 * t)),
+                   ParamsEvent(t, {"converged": 0.0, "usable": 1.0, "eig1_re": 0.9})]
+        feed(m, ev)
 
 
 def test_health_marks_a_lost_sensor_and_its_age():
     m = new_model()
-    m.handle([Event("state", 0.0, state(0.0, 0.0))])
+    feed(m, [StateEvent(0.0, state(0.0, 0.0))])
     no_heading = ALL_VALID - {"psi_rad"}
     for k in range(1, 51):
-        m.handle([Event("state", k * 0.2, state(k * 0.2, k, valid=no_heading))])
-    m.handle([Event("status", 10.0, ("PRED: lost: heading", True))])
+        feed(m, [StateEvent(k * 0.2, state(k * 0.2, k, valid=no_heading))])
+    feed(m, [StatusEvent(10.0, "PRED: lost: heading", True)])
     f = m.frame(full=True)
     health = {name: (ok, age) for name, ok, age in f["health"]}
     assert health["heading"][0] is False and health["heading"][1] == pytest.approx(9.8, abs=0.01)
     assert all(ok for name, (ok, _) in health.items() if name != "heading")
     assert f["status"][-1] == [10.0, "PRED: lost: heading", True]
-    m.handle([Event("state", 10.2, state(10.2, 51.0))])
+    feed(m, [StateEvent(10.2, state(10.2, 51.0))])
     assert all(ok for _, ok, _ in m.frame(full=False)["health"])
 
 
@@ -132,25 +138,25 @@ class _WithCorridor(Prediction):
 
 def test_corridor_interval_and_trial_paths_are_carried():
     m = new_model()
-    m.handle([Event("state", 0.0, state(0.0, 0.0))])
+    feed(m, [StateEvent(0.0, state(0.0, 0.0))])
     p = prediction(0.0, 0.0, cls=_WithCorridor, cross_hw_m=[0.5 * k for k in range(61)],
                    along_hw_m=[1.0 * k for k in range(61)], corridor_p=0.95, max_roll_port_iv_deg=(0.5, 3.0))
     port = prediction(0.0, 0.0, 30.0, cls=_WithCorridor, trial="port 35")
     stbd = prediction(0.0, 0.0, -30.0, cls=_WithCorridor, trial="stbd 35")
-    m.handle([Event("prediction", 0.0, p), Event("prediction", 0.0, port), Event("prediction", 0.0, stbd)])
+    feed(m, [PredictionEvent(0.0, p), PredictionEvent(0.0, port), PredictionEvent(0.0, stbd)])
     f = m.frame(full=True)
     assert f["pred"]["corridor"][60] == [30.0, 60.0] and f["pred"]["corridor_p"] == 0.95
     assert f["pred"]["max_roll_port_iv_deg"] == [0.5, 3.0]
     assert [t["label"] for t in f["trials"]] == ["port 35", "stbd 35"]
     assert f["pred"]["path"][-1][2] == pytest.approx(LON0, abs=1e-7)   # the main path is not a trial's
     # a later prediction with the same label replaces the trial, one a horizon later drops it
-    m.handle([Event("prediction", 1.0, prediction(1.0, 5.0, 40.0, cls=_WithCorridor, trial="port 35"))])
+    feed(m, [PredictionEvent(1.0, prediction(1.0, 5.0, 40.0, cls=_WithCorridor, trial="port 35"))])
     assert [t["label"] for t in m.frame(full=True)["trials"]] == ["stbd 35", "port 35"]
     # the answer to a what-if request over MAVLink comes as a 'trial' event with its paths
     answer = types.SimpleNamespace(predictions=[prediction(2.0, 10.0, -50.0, cls=_WithCorridor, trial="stop engine")])
-    m.handle([Event("trial", 2.0, answer)])
+    feed(m, [TrialEvent(2.0, answer)])
     assert [t["label"] for t in m.frame(full=True)["trials"]] == ["stbd 35", "port 35", "stop engine"]
-    m.handle([Event("prediction", 200.0, prediction(200.0, 1000.0))])
+    feed(m, [PredictionEvent(200.0, prediction(200.0, 1000.0))])
     assert m.frame(full=True)["trials"] == []
 
 
@@ -158,7 +164,7 @@ def test_ctrv_arc_comes_with_the_prediction():
     m = new_model()
     s = ShipState(t_s=5.0, lat_deg=LAT0, lon_deg=LON0, psi_rad=0.0, r_radps=math.radians(0.5), vn_mps=5.0,
                   ve_mps=0.0, phi_rad=0.0, valid=ALL_VALID)
-    m.handle([Event("state", 5.0, s), Event("prediction", 5.0, prediction(5.0, 0.0))])
+    feed(m, [StateEvent(5.0, s), PredictionEvent(5.0, prediction(5.0, 0.0))])
     arc = m.frame(full=True)["pred"]["ctrv"]
     # a constant-turn arc: radius sog / r from the centre 573 m to starboard
     radius = 5.0 / math.radians(0.5)
@@ -233,10 +239,10 @@ def test_sink_publishes_at_its_rate_not_per_event(caplog):
         assert "anyone on that network" in caplog.text
         for k in range(50):   # 10 s of input in 0.5 s of wall time: one publication
             now[0] = k * 0.01
-            sink.handle([Event("state", k * 0.2, state(k * 0.2, k))])
+            feed(sink, [StateEvent(k * 0.2, state(k * 0.2, k))])
         assert sink.published == 1
         now[0] = 1.01
-        sink.handle([Event("state", 10.0, state(10.0, 50.0))])
+        feed(sink, [StateEvent(10.0, state(10.0, 50.0))])
         assert sink.published == 2
     finally:
         sink.close()

@@ -37,8 +37,8 @@ def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None,
         if web is not None:
             web.close()
         raise
-    sinks.add(web)
     if web is not None:
+        sinks.add(web)
         web.bind(pipe)
     stats: dict = {}
     n = 0

@@ -1,13 +1,14 @@
 """What the live display shows, built from the pipeline's events (sans-I/O; docs/display.md).
 
-``DisplayModel.handle(events)`` keeps the latest own-ship state, prediction, model state,
-input health and STATUSTEXT, plus bounded histories (track, identified parameters, recent
-prediction error); ``frame(full)`` renders them as one JSON-ready dict. A *full* frame holds
-every history; a *delta* frame only the history items added since the previous frame, so a
-page that missed nothing stays in step by appending, and one that joins late or lags gets a
-full frame. Every history is a ring (``collections.deque(maxlen=...)``), decimated in input
-time, so memory is flat however long the run (thesis ch. IV.D: own ship, track and predicted
-path on the chart; figs. 5.8-5.13: the parameters settling).
+``DisplayModel.handle(event)`` (one typed event, companion.core.events) keeps the latest
+own-ship state, prediction, model state, input health and STATUSTEXT, plus bounded histories
+(track, identified parameters, recent prediction error); ``frame(full)`` renders them as one
+JSON-ready dict. A *full* frame holds every history; a *delta* frame only the history items
+added since the previous frame, so a page that missed nothing stays in step by appending, and
+one that joins late or lags gets a full frame. Every history is a ring
+(``collections.deque(maxlen=...)``), decimated in input time, so memory is flat however long
+the run (thesis ch. IV.D: own ship, track and predicted path on the chart; figs. 5.8-5.13: the
+parameters settling).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from companion.core.events import Event, ParamsEvent, PredictionEvent, StateEvent, StatusEvent, TrialEvent
 from companion.core.geo import LocalFrame
 from companion.predict.predictor import Predictor
 
@@ -103,7 +105,7 @@ def _corridor(p) -> list | None:
 
 
 class DisplayModel:
-    """Consumes pipeline events (``companion.engine.pipeline.Event``) and renders frames."""
+    """Consumes pipeline events (companion.core.events) one at a time and renders frames."""
 
     def __init__(self, display_cfg, ship_cfg, predict_cfg=None) -> None:
         self.cfg = display_cfg
@@ -130,21 +132,20 @@ class DisplayModel:
         self.frames = 0
 
     # ------------------------------------------------------------------ events
-    def handle(self, events) -> None:
-        for e in events:
-            self.t_s = e.t_s
-            if e.kind == "state":
-                self._on_state(e.payload)
-            elif e.kind == "prediction":
-                self._on_prediction(e.payload)
-            elif e.kind == "params":
-                self._on_params(e.t_s, e.payload)
-            elif e.kind == "status":
-                text, warning = e.payload
-                self.status.add([_r(e.t_s, 2), str(text)[:120], bool(warning)])
-            elif e.kind == "trial":   # the answer to a what-if request: one path per order set
-                for p in list(getattr(e.payload, "predictions", ()) or ())[:TRIALS_MAX]:
-                    self._on_trial(p, getattr(p, "trial", "") or "trial")
+    def handle(self, e: Event) -> None:
+        """One pipeline event; kinds the page does not show are ignored."""
+        self.t_s = e.t_s
+        if isinstance(e, StateEvent):
+            self._on_state(e.state)
+        elif isinstance(e, PredictionEvent):
+            self._on_prediction(e.prediction)
+        elif isinstance(e, ParamsEvent):
+            self._on_params(e.t_s, e.params)
+        elif isinstance(e, StatusEvent):
+            self.status.add([_r(e.t_s, 2), str(e.text)[:120], bool(e.warning)])
+        elif isinstance(e, TrialEvent):   # the answer to a what-if request: one path per order set
+            for p in list(getattr(e.answer, "predictions", ()) or ())[:TRIALS_MAX]:
+                self._on_trial(p, getattr(p, "trial", "") or "trial")
 
     def _on_state(self, s) -> None:
         self.state = s

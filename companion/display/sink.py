@@ -1,5 +1,5 @@
 """The display as a consumer of the pipeline's events (docs/display.md): the model and the web
-server joined. ``companion run``, ``replay --web`` and ``demo`` hand it every event list; it
+server joined. ``companion run``, ``replay --web`` and ``demo`` hand it every event (``Sinks.add``); it
 publishes a frame at most ``display.publish_hz`` times per wall-clock second, so a replay at
 20x still updates the page once a second and costs the pipeline one frame per publication."""
 
@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 import time
 
+from companion.core.events import Event
 from companion.display.model import DisplayModel
 from companion.display.server import WebAddressError, WebServer, is_loopback, parse_web_address
 
@@ -15,7 +16,8 @@ log = logging.getLogger("companion.display")
 
 
 class WebSink:
-    """``handle(events)`` from the pipeline's thread; ``close()`` stops the server."""
+    """``handle(event)`` from the pipeline's thread (a sink, companion.engine.sinks);
+    ``close()`` stops the server."""
 
     def __init__(self, cfg, address: str | None = None, clock=time.monotonic) -> None:
         d = cfg.display
@@ -41,8 +43,8 @@ class WebSink:
         """The pipeline whose identified model the page describes (structure, state words)."""
         self._pipe = pipeline
 
-    def handle(self, events) -> None:
-        self.model.handle(events)
+    def handle(self, e: Event) -> None:
+        self.model.handle(e)
         now = self._clock()
         if now >= self._next:
             self._next = now + self._period
