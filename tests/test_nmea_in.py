@@ -117,7 +117,12 @@ def test_framing_quirks_and_counters():
     assert one(p, "HEHDT,274.1,T").value == pytest.approx(274.1 * DEG)
     lower = "$HEHDT,274.1,T*2f"  # lower-case hex
     assert len(p.parse(lower, 0.0)) == 1
-    assert len(p.parse("$HEHDT,274.1,T", 0.0)) == 1 and p.counts["no_checksum"] == 1
+    # checksum = "auto": once this source sent HDT with a checksum, an HDT without is refused
+    # (a truncated "$HEHDT,12" is not heading 12 deg); a sensor that never sends one is read
+    assert p.parse("$HEHDT,12", 0.0) == [] and p.counts["no_checksum_rejected"] == 1
+    assert len(p.parse("$HEHDT,274.1,T", 0.0, "nmea1")) == 1 and p.counts["no_checksum"] == 1
+    lax = NmeaParser(NmeaConfig(checksum="optional"))
+    assert len(lax.parse(lower, 0.0)) == 1 and len(lax.parse("$HEHDT,274.1,T", 0.0)) == 1
     assert p.parse("$HEHDT,274.1,T*2E", 0.0) == [] and p.counts["bad_checksum"] == 1
     assert len(p.parse(b"\\c:1700000000000*6F\\$HEHDT,10.0,T*1E\r\n", 0.0)) == 1
     heel = p.parse(s("IIXDR,A,-3.-4,D,HEEL,A,0.-5,D,TRIM"), 0.0)
@@ -136,7 +141,7 @@ def test_framing_quirks_and_counters():
     cs = nmea_checksum(body)
     if cs.startswith("0"):
         assert p.parse(f"${body}*{cs[1]}", 0.0) is not None
-    strict = NmeaParser(NmeaConfig(require_checksum=True))
+    strict = NmeaParser(NmeaConfig(checksum="required"))
     assert strict.parse("$HEHDT,274.1,T", 0.0) == [] and strict.counts["no_checksum_rejected"] == 1
 
 

@@ -113,7 +113,11 @@ def test_fixture_bg_quirks():
     assert pitch[0] == pytest.approx(-0.5 * DEG)          # "0.-5"
     rud = [m.value for m in ms if m.kind == Kind.RUDDER]
     assert rud[0] == pytest.approx(-12.3 * DEG)
-    assert p.counts["no_checksum"] == 1 and p.counts["ok:HDG"] == 2
+    # the HDG without checksum follows one with: refused under checksum = "auto" (it could be
+    # a truncated line), read with checksum = "optional"
+    assert p.counts["no_checksum_rejected"] == 1 and p.counts["ok:HDG"] == 1
+    lax, _, _ = parse_file(FIX / "bg_h5000_quirks.nmea", NmeaConfig(checksum="optional"))
+    assert lax.counts["no_checksum"] == 1 and lax.counts["ok:HDG"] == 2
     hd = [m.value for m in ms if m.kind == Kind.HEADING]
     assert hd[-1] == pytest.approx(274.1 * DEG)           # lower-case hex "*2f"
     wind = [m.values[1] for m in ms if m.kind == Kind.WIND_REL]

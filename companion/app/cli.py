@@ -27,7 +27,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _load(args):
-    from companion.app.config import load_config
+    """The configuration a command will use: file, CLI overrides, then checked (the same
+    check as ``config --check``)."""
+    from companion.app.config import check_config, load_config
     cfg = load_config(getattr(args, "config", None))
     out = cfg.outputs
     for name in ("tlog", "predictions", "params_csv", "states_csv", "nmea_capture"):
@@ -38,7 +40,7 @@ def _load(args):
         cfg.links.clock = args.clock
     if getattr(args, "web", None):
         cfg.display.web = args.web
-    return cfg
+    return check_config(cfg)
 
 
 def _add_output_args(p):
@@ -56,12 +58,12 @@ def _add_output_args(p):
 
 
 def cmd_config(args) -> int:
-    from companion.app.config import example_toml, load_config
+    from companion.app.config import check_config, example_toml, load_config
     if args.example:
         print(example_toml())
         return 0
     if args.check:
-        load_config(args.check)
+        check_config(load_config(args.check))
         print(f"{args.check}: OK")
         return 0
     print("companion config: give --example (print a commented default file) or --check FILE.toml",
@@ -240,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except ConfigError as e:
-        print(f"{PROG}: config error: {e}", file=sys.stderr)
+        for line in str(e).splitlines():
+            print(f"{PROG}: config error: {line}", file=sys.stderr)
         return 2
     except PlotsUnavailable as e:  # matplotlib missing: the extra to install, in one line
         print(f"{PROG}: {e}", file=sys.stderr)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,6 +71,11 @@ class LinksConfig:
     # unless signing_allow_unsigned.
     signing_key_file: str = ""
     signing_allow_unsigned: bool = False
+    # Sender times are validated (companion.engine.clock): a step back by more than
+    # clock_tolerance_s, or a sender time more than clock_max_offset_s from the receive clock,
+    # is dropped, or when the next reading confirms it, re-based (0 = no offset check).
+    clock_tolerance_s: float = 2.0
+    clock_max_offset_s: float = 3.2e8      # about ten years
 
     def __post_init__(self) -> None:
         if self.clock not in ("receive", "source"):
@@ -140,6 +146,103 @@ def load_config(path: str | Path | None) -> Config:
         raise ConfigError(f"config file {p} is not valid TOML ({e}); "
                           "compare with: companion config --example") from None
     return from_dict(Config, data)
+
+
+# -- validation -------------------------------------------------------------------------------
+# Every number must be finite; these ranges (inclusive) are what the code can use. Keys not
+# listed only have to be finite and >= 0 unless they are in SIGNED (a latitude may be < 0).
+POSITIVE = object()   # > 0, no upper bound
+RANGES: dict[str, tuple[float, float] | object] = {
+    "ship.length_m": (1.0, 500.0), "ship.u0_mps": (0.1, 30.0),
+    "links.sysid": (0, 255), "links.request_rate_hz": (0.1, 100.0),
+    "links.clock_tolerance_s": (0.0, 60.0),
+    "outputs.predict_rate_hz": (0.0, 50.0), "outputs.params_every_s": (0.0, 3600.0),
+    "outputs.status_every_s": (0.1, 3600.0),
+    "nmea_in.max_line_chars": (82, 4096), "nmea_in.rsa_scale": POSITIVE,
+    "nmea_in.engine_to_shaft_ratio": POSITIVE, "mavlink_in.esc_rpm_divisor": POSITIVE,
+    "prefilter.rate_hz": (0.5, 50.0), "prefilter.hold_back_s": (0.0, 10.0),
+    "prefilter.gate_prob": (0.5, 1.0 - 1e-12), "prefilter.clock_jump_s": (1.0, 3600.0),
+    "prefilter.gate_reset_s": (0.0, 3600.0), "prefilter.reinit_after_s": (0.1, 3600.0),
+    "prefilter.origin_lat_deg": (-90.0, 90.0), "prefilter.origin_lon_deg": (-180.0, 180.0),
+    "identify.lam": (0.5, 1.0), "identify.surge_lam": (0.5, 1.0), "identify.p0": POSITIVE,
+    "identify.nc": (0, 50), "identify.surge_nc": (0, 50), "identify.check_every": (1, 100000),
+    "predict.horizon_s": (1.0, 3600.0),
+    "predict.track_every_s": (0.01, 3600.0),
+    "observer.valid_std_mps": POSITIVE, "observer.init_std_mps": POSITIVE,
+    "current.window": (1, 10000),
+}
+SIGNED = {"nmea_in.variation_deg", "prefilter.origin_lat_deg", "prefilter.origin_lon_deg"}
+# noise figures must be > 0 (a zero variance makes a Kalman gain singular)
+POSITIVE_SUFFIXES = ("_std_rad", "_std_radps", "_std_mps", "_std_m", "_psd", "_radps", "_divisor")
+MAX_PREDICTION_STEPS = 100_000   # horizon / step: a track this long is ~100 MB of Python floats
+
+
+def _limit_text(rng) -> str:
+    return "> 0" if rng is POSITIVE else f"{rng[0]:g} .. {rng[1]:g}"
+
+
+def _check_number(key: str, v, errors: list[str]) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return
+    rng = RANGES.get(key)
+    if not math.isfinite(v):
+        errors.append(f"{key} = {v!r}: must be a finite number"
+                      + (f" in {_limit_text(rng)}" if rng is not None else ""))
+        return
+    name = key.rsplit(".", 1)[-1]
+    if rng is None and name.endswith(POSITIVE_SUFFIXES):
+        rng = POSITIVE
+    if rng is POSITIVE:
+        if v <= 0:
+            errors.append(f"{key} = {v!r}: must be > 0")
+    elif rng is not None:
+        if not rng[0] <= v <= rng[1]:
+            errors.append(f"{key} = {v!r}: allowed {_limit_text(rng)}")
+    elif v < 0 and key not in SIGNED:
+        errors.append(f"{key} = {v!r}: must be >= 0")
+
+
+def _walk(obj, where: str, errors: list[str]) -> None:
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        key = f"{where}.{f.name}" if where else f.name
+        if dataclasses.is_dataclass(v):
+            _walk(v, key, errors)
+        elif isinstance(v, dict):
+            for k, x in v.items():
+                _check_number(f"{key}.{k}", x, errors)
+                if isinstance(x, (int, float)) and not isinstance(x, bool) and x <= 0 and math.isfinite(x):
+                    errors.append(f"{key}.{k} = {x!r}: must be > 0")
+        elif isinstance(v, (list, tuple)):
+            for i, x in enumerate(v):
+                _check_number(f"{key}[{i}]", x, errors)
+        else:
+            _check_number(key, v, errors)
+
+
+def check_config(cfg: Config) -> Config:
+    """Validate ``cfg`` as ``run`` will use it (``config --check`` and every command call
+    this one function): every number finite and in range, sizes that fit in memory, then the
+    pipeline built once from it. Raises ConfigError, one line per problem."""
+    errors: list[str] = []
+    _walk(cfg, "", errors)
+    p = cfg.predict
+    for step_key in ("track_every_s",):
+        step = getattr(p, step_key)
+        n_steps = p.horizon_s / step if step > 0 and math.isfinite(step) else 0.0
+        if math.isfinite(p.horizon_s) and n_steps > MAX_PREDICTION_STEPS:
+            errors.append(f"predict.horizon_s / predict.{step_key} = {p.horizon_s:g} / {step:g}: more than "
+                          f"{MAX_PREDICTION_STEPS} steps per prediction; lengthen the step or shorten the horizon")
+    if errors:
+        raise ConfigError("\n".join(errors))
+    try:
+        from companion.engine.pipeline import Pipeline
+        Pipeline(cfg)
+    except ConfigError:
+        raise
+    except Exception as e:  # noqa: BLE001 - whatever the modules refuse, said as one line
+        raise ConfigError(f"the configuration cannot be used: {type(e).__name__}: {e}") from None
+    return cfg
 
 
 def _toml_value(v) -> str:

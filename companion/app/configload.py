@@ -48,9 +48,33 @@ def _coerce(value: Any, typ: Any, where: str) -> Any:
     return value
 
 
+def _default_of(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def _table(value: Any, typ: Any, default: Any, where: str) -> dict:
+    """A ``dict[str, X]`` setting: a TOML table overlaid on the default table (a partial
+    table keeps the other defaults); unknown keys and wrong value types are errors."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where} must be a table, e.g. [{where}] with key = value lines, got {value!r}")
+    _, inner = typing.get_args(typ) or (str, Any)
+    out = dict(default or {})
+    for k, v in value.items():
+        if out and k not in out:
+            raise ConfigError(f"unknown setting '{where}.{k}'; known here: {', '.join(sorted(out))}")
+        out[k] = _coerce(v, inner, f"{where}.{k}")
+    return out
+
+
 def from_dict(cls: type, data: dict, where: str = "") -> Any:
     """Instantiate dataclass ``cls`` from ``data``; unknown keys and wrong types raise
     ConfigError naming the key and the expected form."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"[{where or cls.__name__}] must be a table, got {data!r}")
     hints = typing.get_type_hints(cls)
     known = {f.name: f for f in dataclasses.fields(cls) if f.init}
     kwargs = {}
@@ -58,7 +82,11 @@ def from_dict(cls: type, data: dict, where: str = "") -> Any:
         if key not in known:
             prefix = f"{where}." if where else ""
             raise ConfigError(f"unknown setting '{prefix}{key}'; known here: {', '.join(sorted(known))}")
-        kwargs[key] = _coerce(value, hints[key], f"{where}.{key}" if where else key)
+        name = f"{where}.{key}" if where else key
+        if typing.get_origin(hints[key]) is dict:
+            kwargs[key] = _table(value, hints[key], _default_of(known[key]), name)
+        else:
+            kwargs[key] = _coerce(value, hints[key], name)
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as e:

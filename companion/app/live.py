@@ -14,10 +14,7 @@ PARAM_REQUEST_READ of SERVO1..4_FUNCTION (read-only: rudder or skid steering).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
-import os
 import signal
 import sys
 import threading
@@ -27,6 +24,7 @@ from pathlib import Path
 
 from companion.app.config import vessel_identity
 from companion.app.live_links import Input, LiveLinks, check_urls
+from companion.app.model_store import ModelStore, default_model_file
 from companion.app.scheduler import Scheduler
 from companion.core.mav import COMPANION_COMPID, load_signing_key, make_mav, mavlink, setup_signing
 from companion.engine.pipeline import Pipeline
@@ -54,39 +52,10 @@ def quantise_time(t_s: float) -> float:
     return (int(round(t_s * 1e6)) & ~3) / 1e6
 
 
-def default_model_file(identity: str) -> Path:
-    """``identity``: ``companion.app.config.vessel_identity``."""
-    base = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state")
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in identity) or "ship"
-    return base / "companion" / f"model-{safe}.json"
 
 
-def save_model_atomic(path: Path, state: dict) -> None:
-    """Write-then-rename: a crash mid-write leaves the previous model intact."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
-def load_model(path: Path) -> dict | None:
-    try:
-        raw = path.read_bytes()
-        state = json.loads(raw.decode("utf-8"))
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError) as e:
-        log.warning("saved model %s unreadable (%s): starting fresh", path, e)
-        return None
-    if not isinstance(state, dict) or not state:
-        log.warning("saved model %s holds no model: starting fresh", path)
-        return None
-    state_digest = hashlib.sha256(raw).hexdigest()[:16]
-    log.info("warm start from %s (sha256 %s)", path, state_digest)
-    return state
 
 
 class StatusLine:
@@ -146,14 +115,15 @@ class LiveSession:
     it, do what is due) so tests drive it with their own links and clock."""
 
     def __init__(self, cfg, pipe: Pipeline, links: LiveLinks, sinks: Sinks, recorder: Recorder,
-                 model_path: Path, status: StatusLine, clock: Callable[[], float] = time.time,
+                 store: ModelStore | Path, status: StatusLine, clock: Callable[[], float] = time.time,
                  signing_key: bytes | None = None) -> None:
         self.cfg = cfg
         self.pipe = pipe
         self.links = links
         self.sinks = sinks
         self.recorder = recorder
-        self.model_path = model_path
+        # a ModelStore, or just the model file's path (tests, embedders)
+        self.store = store if isinstance(store, ModelStore) else ModelStore(Path(store))
         self.status = status
         self.clock = clock
         now = clock()
@@ -246,8 +216,8 @@ class LiveSession:
                 reqs += [mavlink.MAVLink_param_request_read_message(self.vehicle_sysid, 1, p.encode(), -1)
                          for p in SERVO_FUNCTION_PARAMS]
             self.send([m.pack(enc) for m in reqs], quantise_time(now), autopilot_only=True)
-        if due.save:
-            save_model(self.model_path, self.pipe)
+        if due.save or self.store.due(self.pipe, now):
+            self.store.save(self.pipe)
         if due.status:
             self._check_links(now)
             dt = now - self._last_rate_s
@@ -314,13 +284,13 @@ def _open_outputs(cfg, sysid: int, signing_key: bytes | None):
         return None, None, f"cannot open {e.filename or 'an output file'}: {e.strerror or e}"
 
 
-def _make_pipeline(cfg, model_path: Path, fresh: bool) -> Pipeline:
+def _make_pipeline(cfg, store: ModelStore) -> Pipeline:
     """The pipeline, warm-started from the saved model when it fits."""
-    ident_state = None if fresh else load_model(model_path)
+    ident_state = store.load()
     try:
         return Pipeline(cfg, ident_state)
     except Exception as e:  # noqa: BLE001 - a stale or foreign model file never stops a run
-        log.warning("saved model %s does not fit this configuration (%s): starting fresh", model_path, e)
+        log.warning("saved model %s does not fit this configuration (%s): starting fresh", store.path, e)
         return Pipeline(cfg, None)
 
 
@@ -365,13 +335,15 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     out = cfg.outputs
     model_path = (Path(out.model_file) if out.model_file else
                   default_model_file(vessel_identity(cfg, cfg.links.sysid or cfg.mavlink_in.vehicle_sysid)))
-    pipe = _make_pipeline(cfg, model_path, fresh)
+    store = ModelStore(model_path, fresh)
+    pipe = _make_pipeline(cfg, store)
     if web is not None:
         web.bind(pipe)
-    session = LiveSession(cfg, pipe, links, sinks, recorder, model_path, StatusLine(quiet), signing_key=key)
-    old_term = None
+    session = LiveSession(cfg, pipe, links, sinks, recorder, store, StatusLine(quiet), signing_key=key)
+    old_term = old_hup = None
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, lambda _s, _f: stop.set())
+        old_hup = signal.signal(signal.SIGHUP, lambda _s, _f: store.request_save())
     rc = 0
     try:
         session.run(stop, duration_s, stop_when)
@@ -383,30 +355,15 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     finally:
         session.status.end()
         links.stop()
-        saved = save_model(model_path, pipe)
+        saved = store.save(pipe, "exit")
         sinks.close()
         recorder.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+            signal.signal(signal.SIGHUP, old_hup)
     lost = {"without sender time": pipe.unclocked, **links.losses()}
     log.info("companion: %d NMEA lines, %d MAVLink messages, %d states, %d predictions%s; %s",
              session.counts["nmea"], session.counts["mavlink"], pipe.n_states, pipe.n_predictions,
              "".join(f", {k} {v}" for k, v in lost.items() if v),
-             f"model saved to {model_path}" if saved else "model not saved (nothing identified)")
+             f"model saved to {store.last_target}" if saved else "model not saved (nothing identified)")
     return rc
-
-
-def save_model(path: Path, pipe: Pipeline) -> bool:
-    """Save the identified model (atomically); True when written."""
-    if pipe.ident is None or pipe.n_states == 0:
-        return False
-    if pipe.ident.not_saveable:
-        log.warning("model not saved (it %s); the previous model file is kept",
-                    pipe.ident.not_saveable)
-        return False
-    try:
-        save_model_atomic(path, pipe.ident.to_dict())
-    except OSError as e:
-        log.warning("cannot save the model to %s: %s", path, e)
-        return False
-    return True

@@ -18,6 +18,7 @@ from companion.core.events import Event, ParamsEvent, PredictionEvent, StateEven
 from companion.core.mav import COMPANION_COMPID
 from companion.core.scale import ShipScale
 from companion.core.state import ShipState
+from companion.engine.clock import ClockGuard
 from companion.filter.current import CurrentEstimator
 from companion.filter.observer import CurrentObserver
 from companion.filter.prefilter import PreFilter
@@ -76,7 +77,14 @@ class Pipeline:
         self._mav_offset: float | None = None
         self._mav_t: float | None = None
         self.unclocked = 0
+        links = cfg.links
+        self.clock = ClockGuard(tolerance_s=links.clock_tolerance_s, max_jump_s=cfg.prefilter.clock_jump_s,
+                                max_offset_s=links.clock_max_offset_s)
+        self._pending: list[Event] = []          # clock warnings, told with the next events
+        self._warned_t: dict[str, float] = {}    # per clock: when its last warning was told
         self._can_predict: bool | None = None  # unknown until the first state
+        self.n_unsound = 0                      # predictions with non-finite / impossible numbers
+        self.model_poisoned = False             # the identified model made one: never save it
 
     # ------------------------------------------------------------------ inputs
     def feed_nmea(self, line: str | bytes, t_rx_s: float, source: str = "nmea0",
@@ -87,21 +95,25 @@ class Pipeline:
         receive time (a multiplexer or the simulator stamps its lines; replay at any speed);
         lines without one are dropped and counted (``unclocked``), unless ``t_is_source`` says
         the given time already is the sender's (a replayed log's TAG time, split off by the
-        log reader)."""
-        t = t_rx_s
+        log reader). Every time passes the clock guard (companion.engine.clock) first."""
+        key, t, rx = "rx", t_rx_s, None
         if self.source_clock:
             text = line.decode("ascii", "replace") if isinstance(line, (bytes, bytearray)) else line
             logged = parse_logged_line(text)
             if logged.unix_s is None and t_is_source:
-                pass
+                key = source
             elif logged.unix_s is None:
                 self.unclocked += 1  # no sender time: mixing time bases would corrupt the rates
                 return []
             else:
-                t, line = logged.unix_s, logged.sentence
+                key, t, line = source, logged.unix_s, logged.sentence
+                rx = None if t_is_source else t_rx_s
+        t = self._clocked(key, t, rx)
+        if t is None:
+            return self._take_pending()
         for m in self.nmea.parse(line, t, source):
             self.prefilter.add(m)
-        return self.advance(t)
+        return self._run_grid(t)
 
     def feed_mavlink(self, msg, t_rx_s: float) -> list[Event]:
         """One MAVLink message received at ``t_rx_s``; runs the grid up to that time.
@@ -114,15 +126,18 @@ class Pipeline:
                                     self.current.estimate, self.predictor)
             t_ans = self.last_state.t_s if self.last_state is not None else t_rx_s
             return [TrialEvent(t_ans, ans)] if ans is not None else []
-        t = t_rx_s
+        key, t, rx = "rx", t_rx_s, None
         if self.source_clock:
-            t = self._mav_source_time(msg)
+            key, t, rx = "mav", self._mav_source_time(msg), t_rx_s
             if t is None:
                 self.unclocked += 1
                 return []
+        t = self._clocked(key, t, rx)
+        if t is None:
+            return self._take_pending()
         for m in self.mavlink.decode(msg, t):
             self.prefilter.add(m)
-        return self.advance(t)
+        return self._run_grid(t)
 
     def _mav_source_time(self, msg) -> float | None:
         if msg.get_srcComponent() == COMPANION_COMPID:
@@ -136,10 +151,34 @@ class Pipeline:
             self._mav_t = self._mav_offset + boot_ms * 1e-3
         return self._mav_t
 
+    # ------------------------------------------------------------------ time
+    def _clocked(self, key: str, t_s: float, rx_s: float | None) -> float | None:
+        """Pipeline time of a reading of clock ``key`` (None: dropped); a confirmed jump
+        restarts the pre-filter's filters on the new data, the identified model is kept."""
+        v = self.clock.reading(key, t_s, rx_s)
+        if v.restarted:
+            self.prefilter.restart_filters()
+        if v.warning:
+            t_ref = self.clock.t_max if self.clock.t_max is not None else 0.0
+            last = self._warned_t.get(key)
+            if v.restarted or last is None or not 0.0 <= t_ref - last < 60.0:  # once a minute
+                self._warned_t[key] = t_ref
+                self._pending.append(StatusEvent(t_ref, v.warning, True))
+        return v.t_s
+
+    def _take_pending(self) -> list[Event]:
+        out, self._pending = self._pending, []
+        return out
+
     # ------------------------------------------------------------------ processing
     def advance(self, t_now_s: float) -> list[Event]:
-        """Run the estimator grid up to ``t_now_s`` (input time base)."""
-        events: list[Event] = []
+        """Run the estimator grid up to ``t_now_s`` (the receive clock: a live tick or a
+        replayed one)."""
+        t = self._clocked("rx", t_now_s, None)
+        return self._take_pending() if t is None else self._run_grid(t)
+
+    def _run_grid(self, t_now_s: float) -> list[Event]:
+        events = self._take_pending()
         for s in self.prefilter.poll(t_now_s):
             events.extend(self.process_state(s))
         return events
@@ -185,13 +224,17 @@ class Pipeline:
             elif not first:
                 ev.append(StatusEvent(s.t_s, "PRED: heading and position back", False))
                 self._next_pred = s.t_s  # publish at once
+        if self._next_pred - s.t_s > self._pred_period:
+            self._next_pred = s.t_s  # the grid restarted earlier (pre-filter clock restart)
+        if self._next_params - s.t_s > self._params_period:
+            self._next_params = s.t_s
         if s.t_s >= self._next_pred:
             # Snapshot at the publication rate: the predictor and the observer use the
             # model of the last publication (cheap, and identical in live and replay).
             self._next_pred = s.t_s + self._pred_period
             self.model = self.ident.snapshot()
             if can:
-                p = self.predictor.predict(s, self.model, est)
+                p = self._checked(self.predictor.predict(s, self.model, est), ev)
                 if self.predictor.fault and self.model.usable:
                     # the fall-back was published; the model is not usable, nor saved
                     self.ident.reject(self.predictor.fault)
@@ -213,9 +256,33 @@ class Pipeline:
                 ev.append(StatusEvent(s.t_s, f"MODEL: {self.ident.reason}", not self.model.usable))
         return ev
 
+    def _checked(self, p: Prediction, ev: list[Event]) -> Prediction:
+        """A prediction with a non-finite number, or a roll no upright ship reaches, is
+        published as not valid; when it came from the identified model, that model is never
+        saved (``model_poisoned``, companion.app.model_store). Told once."""
+        if _sound(p):
+            return p
+        self.n_unsound += 1
+        if p.model not in ("ctrv", "dr", "none"):
+            self.model_poisoned = True
+        if self.n_unsound == 1:
+            ev.append(StatusEvent(p.t, "PRED: prediction not finite: invalid", True))
+        return dataclasses.replace(p, valid=False)
+
     def status(self) -> dict:
         return {"prefilter": self.prefilter.status(), "nmea": dict(self.nmea.counts),
                 "states": self.n_states, "predictions": self.n_predictions,
-                "unclocked": self.unclocked,
+                "clock": self.clock.status(), "unclocked": self.unclocked,
+                "unsound_predictions": self.n_unsound, "model_poisoned": self.model_poisoned,
                 "model": getattr(self.model, "status", "none"), "sway": self.sway_source,
                 "current": self.current.estimate}
+
+
+MAX_ROLL_DEG = 90.0   # beyond this a ship has capsized: a number that large is a diverged model
+
+
+def _sound(p: Prediction) -> bool:
+    nums = [p.lat, p.lon, p.heading_deg, p.max_roll_port_deg, p.max_roll_stbd_deg]
+    if not all(math.isfinite(x) for x in nums) or max(p.max_roll_port_deg, p.max_roll_stbd_deg) > MAX_ROLL_DEG:
+        return False
+    return all(math.isfinite(x) for pt in p.path for x in pt)

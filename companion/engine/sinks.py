@@ -13,15 +13,17 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import IO, Protocol
+from typing import Protocol
 
 from companion.core.events import Event, ParamsEvent, PredictionEvent, StateEvent, StatusEvent, TrialEvent
 from companion.core.mav import mavlink, setup_signing
+from companion.core.recordfile import RecordFile
 from companion.formats.advisory import AdvisoryConfig, AdvisoryEncoder
 from companion.formats.nmea_advisory import NmeaAdvisory
 from companion.formats.params_csv import ParamsCsvWriter
 from companion.formats.predictions import PredictionWriter
 from companion.formats.states_csv import StatesCsvWriter
+from companion.io.recording import OutputGuard
 
 log = logging.getLogger("companion")
 
@@ -32,53 +34,88 @@ class Sink(Protocol):
     def close(self) -> None: ...
 
 
-def _open_text(path) -> IO[str]:
+def _open_text(path) -> RecordFile:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    return open(p, "w", newline="", encoding="ascii")
+    return RecordFile(p)   # one whole CSV row per write: a full disk cuts at a row boundary
 
 
-class PredictionsFileSink:
+class _GuardedFile:
+    """A file output that may fail (full disk, I/O error): a failed write pauses this file
+    alone, retried every 2 s of input time (companion.io.recording.OutputGuard); each change
+    is kept in ``notes`` for :class:`Sinks` to tell as STATUSTEXT. The advisory output goes on."""
+
+    key = ""
+
+    def _guard_init(self, path) -> None:
+        self.guard = OutputGuard(f"{self.key} {path}")
+        self.notes: list[tuple[str, bool]] = []
+
+    def _write(self, t_s: float, fn) -> None:
+        g = self.guard
+        was_ok = g.ok
+        g.write(t_s, fn)
+        if g.ok != was_ok:
+            self.notes.append((f"OUT: {self.key} {'writing again' if g.ok else 'write failed: ' + g.error}",
+                               not g.ok))
+
+
+class PredictionsFileSink(_GuardedFile):
     """``--predictions``: every prediction as one JSON line."""
+
+    key = "predictions"
 
     def __init__(self, path) -> None:
         self.writer = PredictionWriter(path)
+        self._guard_init(path)
 
     def handle(self, e: Event) -> None:
         if isinstance(e, PredictionEvent):
-            self.writer.write(e.prediction)
+            self._write(e.t_s, lambda: self.writer.write(e.prediction))
 
     def close(self) -> None:
         self.writer.close()
 
 
-class ParamsCsvSink:
+class ParamsCsvSink(_GuardedFile):
     """``--params-csv``: the identified parameters at ``outputs.params_every_s``."""
+
+    key = "params_csv"
 
     def __init__(self, path) -> None:
         self.fh = _open_text(path)
         self.writer = ParamsCsvWriter(self.fh, every_s=0.0)  # the pipeline paces the rows
+        self._guard_init(path)
 
     def handle(self, e: Event) -> None:
         if isinstance(e, ParamsEvent):
             row = dict(e.params)
             row.setdefault("t_s", e.t_s)
-            self.writer.write(row)
+            self._write(e.t_s, lambda: self.writer.write(row))
 
     def close(self) -> None:
         self.fh.close()
 
 
-class StatesCsvSink:
-    """``--states-csv``: every pre-filtered state."""
+class StatesCsvSink(_GuardedFile):
+    """``--states-csv``: every pre-filtered state; the header is written with the first row
+    (a full disk at start must not stop the run)."""
+
+    key = "states_csv"
 
     def __init__(self, path) -> None:
         self.fh = _open_text(path)
-        self.writer = StatesCsvWriter(self.fh)
+        self.writer: StatesCsvWriter | None = None
+        self._guard_init(path)
+
+    def _row(self, state) -> None:
+        if self.writer is None:
+            self.writer = StatesCsvWriter(self.fh)   # the header; raises before it is kept
+        self.writer.write(state)
 
     def handle(self, e: Event) -> None:
         if isinstance(e, StateEvent):
-            self.writer.write(e.state)
+            self._write(e.t_s, lambda: self._row(e.state))
 
     def close(self) -> None:
         self.fh.close()
@@ -175,17 +212,17 @@ class MavlinkAdvisorySink:
 
 class Sinks:
     """Every sink of a run; ``handle(events)`` feeds them all and returns the MAVLink packets
-    to send."""
+    to send. A file output that fails is paused alone and told once as STATUSTEXT
+    (:class:`_GuardedFile`)."""
 
     def __init__(self, outputs, sysid: int = 1, mavlink: bool = True, signing_key: bytes | None = None) -> None:
         self.sinks: list[Sink] = []
+        self.files: dict[str, _GuardedFile] = {}
         try:
-            if outputs.predictions:
-                self.add(PredictionsFileSink(outputs.predictions))
-            if outputs.params_csv:
-                self.add(ParamsCsvSink(outputs.params_csv))
-            if outputs.states_csv:
-                self.add(StatesCsvSink(outputs.states_csv))
+            for cls in (PredictionsFileSink, ParamsCsvSink, StatesCsvSink):
+                path = getattr(outputs, cls.key)
+                if path:
+                    self.files[cls.key] = self.add(cls(path))
         except OSError:
             self.close()
             raise
@@ -220,10 +257,28 @@ class Sinks:
         sev = mavlink.MAV_SEVERITY_WARNING if warning else mavlink.MAV_SEVERITY_INFO
         return [enc.pack(enc.status_text(text, sev))]
 
+    @property
+    def predictions(self) -> PredictionWriter | None:
+        f = self.files.get("predictions")
+        return f.writer if isinstance(f, PredictionsFileSink) else None
+
+    @property
+    def guards(self) -> dict[str, OutputGuard]:
+        return {k: f.guard for k, f in self.files.items()}
+
+    def status(self) -> dict:
+        return {k: g.status() for k, g in self.guards.items()}
+
     def handle(self, events: list[Event]) -> list[bytes]:
         for e in events:
             for s in self.sinks:
                 s.handle(e)
+            for f in self.files.values():
+                # the guard has logged it; the bridge hears it as STATUSTEXT
+                notes, f.notes = f.notes, []
+                if self.mavlink is not None:
+                    for text, warning in notes:
+                        self.mavlink.handle(StatusEvent(e.t_s, text, warning))
         return self.mavlink.take() if self.mavlink is not None else []
 
     def take_nmea(self) -> list[str]:

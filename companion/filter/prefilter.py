@@ -477,6 +477,12 @@ class PreFilter:
         else:
             self._buf.append(item)
 
+    def restart_filters(self) -> None:
+        """The data's time base was re-based upstream (a restarted sender): the filters
+        restart on the new data, the grid and the buffered measurements are kept."""
+        self.health.count("filters_restarted")
+        self._reset_filters()
+
     def _restart(self) -> None:
         """New time base: drop everything time-dependent (counters are kept)."""
         self.health.count("dropped_on_restart", len(self._buf))
@@ -491,6 +497,9 @@ class PreFilter:
         """Emit the state at every grid instant k*h <= t_now - hold_back (never twice)."""
         out: list[ShipState] = []
         t_now = t_now_s - self.cfg.hold_back_s
+        if not math.isfinite(t_now):
+            self.health.bad("bad_time", 0.0, repr(t_now_s))
+            return out
         h = self.h_s
         if self._k is None:
             if not self._buf:
@@ -498,10 +507,21 @@ class PreFilter:
             self._k = math.ceil(self._buf[0][0] / h)
         buf = self._buf
         i = 0
-        while True:
+        # Bounded: a gap longer than clock_jump_s restarts the grid, so one poll emits at most
+        # that many instants (plus restarts); a grid that does not advance (times so large
+        # that k*h stops changing) ends the loop too.
+        budget = 2 * int(self.cfg.clock_jump_s * self.cfg.rate_hz) + 16
+        g_prev = -math.inf
+        while budget > 0:
+            budget -= 1
             g = self._k * h
             if g > t_now:
                 break
+            if g <= g_prev:
+                self.health.bad("grid_stalled", 0.0, repr(g))
+                self._k = None
+                break
+            g_prev = g
             nxt = buf[i][0] if i < len(buf) else t_now
             if nxt - g > self.cfg.clock_jump_s:
                 # time jumped forward (in the data, or between two polls): restart there
@@ -509,6 +529,7 @@ class PreFilter:
                 self.health.bad("clock_jump_forward", nxt, buf[i][2] if i < len(buf) else t_now)
                 self._reset_filters()
                 self._k = math.ceil(nxt / h)
+                g_prev = -math.inf
                 continue
             while i < len(buf) and buf[i][0] <= g:
                 self._process(buf[i][2])

@@ -196,7 +196,8 @@ class AdvisoryEncoder:
         b = name.encode("ascii")
         if len(b) > 10:
             raise ValueError(f"NAMED_VALUE_FLOAT name {name!r} longer than 10 bytes")
-        return mavlink.MAVLink_named_value_float_message(int(time_boot_ms) & 0xFFFFFFFF, b, float(value))
+        boot = int(time_boot_ms) & 0xFFFFFFFF if math.isfinite(time_boot_ms) else 0
+        return mavlink.MAVLink_named_value_float_message(boot, b, f32_safe(value))
 
     def status_text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO):
         b = text.encode("ascii", "replace")[:50]
@@ -206,13 +207,20 @@ class AdvisoryEncoder:
                  trial_orders: tuple[float, float, float] = (math.nan, math.nan, math.nan)):
         """DEBUG_FLOAT_ARRAY PREDPATH; time_usec = start-state time (input time base) in us,
         array_id = a sequence number (mod 32768) so a display can see drops, or the given
-        ``array_id`` (a trial answer: 32768 + request id)."""
-        t_us = int(round(p.t * 1e6)) if math.isfinite(p.t) and p.t >= 0 else 0
+        ``array_id`` (a trial answer: 32768 + request id). Never raises: a number float32
+        cannot carry is sent as +-inf, a prediction without a usable track with N = 0 and
+        valid = 0."""
+        t_us = int(round(p.t * 1e6)) if math.isfinite(p.t) and 0 <= p.t < 1.8e13 else 0
         if array_id is None:
             array_id = self._seq % SEQ_MOD
             self._seq += 1
-        return mavlink.MAVLink_debug_float_array_message(t_us, PREDPATH_NAME, array_id & 0xFFFF,
-                                                         predpath_floats(p, trial_orders=trial_orders))
+        try:
+            floats = [f32_safe(float(x)) for x in predpath_floats(p, trial_orders=trial_orders)]
+        except (ArithmeticError, IndexError, ValueError, TypeError):
+            floats = [math.nan] * N_FLOATS
+            floats[7], floats[13], floats[16] = 0.0, 0.0, float(PREDPATH_VERSION)
+            floats[12], floats[17] = float(model_code(p.model)), float(CURRENT_MODES.get(p.current_mode, 0))
+        return mavlink.MAVLink_debug_float_array_message(t_us, PREDPATH_NAME, array_id & 0xFFFF, floats)
 
     def prediction_messages(self, p: Prediction, time_boot_ms: int) -> list:
         """PREDPATH + the NAMED_VALUE_FLOATs for one prediction."""

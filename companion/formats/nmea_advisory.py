@@ -37,6 +37,11 @@ def _lon(lon_deg: float) -> tuple[str, str]:
     return format_lon(lon_deg, 4)
 
 
+def _on_earth(lat_deg: float, lon_deg: float) -> bool:
+    """A position a sentence can carry (a diverged prediction can hold inf or 1e308)."""
+    return math.isfinite(lat_deg) and math.isfinite(lon_deg) and abs(lat_deg) <= 90.0 and abs(lon_deg) <= 180.0
+
+
 def _num(x: float, fmt: str) -> str:
     return format(x, fmt) if math.isfinite(x) else ""
 
@@ -57,7 +62,7 @@ class NmeaAdvisory:
         out = []
         if math.isfinite(state.psi_rad):
             out.append(pynmea2.HDT(t, "HDT", (_num(math.degrees(state.psi_rad) % 360.0, ".1f"), "T")).render())
-        if math.isfinite(state.lat_deg) and math.isfinite(state.lon_deg):
+        if _on_earth(state.lat_deg, state.lon_deg):
             la, ns = _lat(state.lat_deg)
             lo, ew = _lon(state.lon_deg)
             if unix_s is not None:
@@ -84,12 +89,13 @@ class NmeaAdvisory:
         v = self.vdr(p)
         if v:
             out.append(v)
-        if not p.valid or not p.path or not math.isfinite(p.path[-1][1]):
+        if not p.valid or not p.path or not _on_earth(p.path[-1][1], p.path[-1][2]):
             return out
         k = self.cfg.intermediate_marks
         for i in range(1, k + 1):
             pt = p.path[round(i * (len(p.path) - 1) / (k + 1))]
-            out.append(self.wpl(pt[1], pt[2], f"PRED{i}"[:6]))
+            if _on_earth(pt[1], pt[2]):
+                out.append(self.wpl(pt[1], pt[2], f"PRED{i}"[:6]))
         end = p.path[-1]
         out.append(self.wpl(end[1], end[2], self.cfg.end_mark_name))
         return out

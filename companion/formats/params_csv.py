@@ -25,9 +25,9 @@ class ParamsCsvWriter:
         if not force and self.every_s > 0 and math.isfinite(t) and t < self._last_t + self.every_s - 1e-9:
             return False
         if self._w is None:
-            self._w = csv.DictWriter(self._fh, fieldnames=list(row), extrasaction="ignore",
-                                     restval="")
-            self._w.writeheader()
+            w = csv.DictWriter(self._fh, fieldnames=list(row), extrasaction="ignore", restval="")
+            w.writeheader()   # kept only once written (a failed header is written again)
+            self._w = w
         self._w.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else repr(float(v)))
                           for k, v in row.items()})
         if math.isfinite(t):

@@ -13,7 +13,8 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+
+from companion.core.recordfile import RecordFile
 
 # decimals per kind of number: lat/lon 1e-8 deg (~1 mm), angles 1e-3 deg, times 1e-3 s
 _DEC_LATLON = 8
@@ -164,7 +165,7 @@ class PredictionWriter:
     def __init__(self, path: str | Path, append: bool = False) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f: IO[str] | None = open(self.path, "a" if append else "w", encoding="ascii", newline="\n")
+        self._f: RecordFile | None = RecordFile(self.path, append=append)  # whole lines only
         self.records = 0
 
     def write(self, p: Prediction) -> None:

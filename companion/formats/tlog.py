@@ -2,14 +2,16 @@
 
 Record = 8-byte big-endian unsigned microseconds since the Unix epoch + the raw packet.
 pymavlink's mavlogdump.py and MAVExplorer read it. Each record is written with one
-``write`` and flushed, so a crash (even kill -9) leaves every earlier record readable.
+``write`` and flushed, so a crash (even kill -9) leaves every earlier record readable; a full
+disk leaves the file cut at the last whole record (companion.core.recordfile).
 """
 
 from __future__ import annotations
 
 import struct
 from pathlib import Path
-from typing import BinaryIO
+
+from companion.core.recordfile import RecordFile
 
 _TS = struct.Struct(">Q")
 
@@ -25,7 +27,7 @@ class TlogWriter:
         self.path = Path(path)
         if self.path.parent and not self.path.parent.exists():
             self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f: BinaryIO | None = open(self.path, "ab" if append else "wb", buffering=0)
+        self._f: RecordFile | None = RecordFile(self.path, append=append)
         self.records = 0
 
     def write_packet(self, unix_time_s: float, packet: bytes, link: int = 0) -> None:

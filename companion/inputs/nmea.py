@@ -38,9 +38,24 @@ class NmeaConfig:
     rsa_scale: float = 1.0                 # RSA is "proportional, not necessarily degrees"
     engine_rpm_as_shaft: bool = True       # RPM source E used as shaft speed ...
     engine_to_shaft_ratio: float = 1.0     # ... divided by this gearbox ratio
-    require_checksum: bool = False         # True: lines without *hh are rejected
+    # "auto": a sentence type without *hh is rejected once its source has sent that type with
+    # a checksum (a truncated "$HEHDT,12" is not heading 12 deg; an old sensor that never
+    # sends checksums is still read); "required": always rejected; "optional": never.
+    checksum: str = "auto"
     max_line_chars: int = 200              # longer lines are garbage (limit is 82)
     health: HealthConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.checksum not in CHECKSUM_POLICIES:
+            raise ValueError(f"nmea_in.checksum must be one of {', '.join(CHECKSUM_POLICIES)}, got {self.checksum!r}")
+        if self.variation_deg is not None and not -180.0 <= self.variation_deg <= 180.0:
+            raise ValueError(f"nmea_in.variation_deg = {self.variation_deg!r}: allowed -180 .. 180")
+
+
+CHECKSUM_POLICIES = ("auto", "required", "optional")
+MAX_VARIATION_DEG = 180.0   # magnetic variation / deviation beyond this is garbage (kept for later lines)
+DATE_YEARS = (1980, 2200)   # a stored date outside these years is garbage
+MAX_IGNORED_TYPES = 64      # distinct ignored sentence types counted by name
 
 
 def _num(s: str) -> float:
@@ -104,6 +119,7 @@ class NmeaParser:
         self.health = Health("nmea_in", self.cfg.health)
         self._variation_deg: float | None = None  # last seen (RMC / HDG)
         self._date_unix_s: float | None = None     # midnight UTC of the last seen date
+        self._checksummed: set[tuple[str, str]] = set()  # (source, address) seen with *hh
         self._handlers = {
             "HDT": self._hdt, "THS": self._ths, "HDG": self._hdg, "HDM": self._hdm,
             "ROT": self._rot, "XDR": self._xdr, "HRM": self._hrm, "RSA": self._rsa,
@@ -153,14 +169,17 @@ class NmeaParser:
                     return []
                 if len(cs) != 2:  # seen in the wild: "*5" for "*05"
                     h.counts["short_checksum"] += 1
+                if self.cfg.checksum == "auto":
+                    self._checksummed.add((source, body.split(",", 1)[0]))
             else:
-                if self.cfg.require_checksum:
+                policy = self.cfg.checksum
+                if policy == "required" or (policy == "auto" and (source, s[1:].split(",", 1)[0]) in self._checksummed):
                     h.bad("no_checksum_rejected", t_rx_s, s)
                     return []
                 h.counts["no_checksum"] += 1
                 body = s[1:]
             if s[0] == "!":  # AIS and other encapsulated sentences: not ours
-                h.counts["ignored:" + body[2:5]] += 1
+                self._ignored(body[2:5])
                 return []
             f = body.split(",")
             addr = f[0]
@@ -173,7 +192,7 @@ class NmeaParser:
             typ = addr[-3:]
             handler = self._handlers.get(typ)
             if handler is None:
-                h.counts["ignored:" + typ] += 1
+                self._ignored(typ)
                 return []
             out = handler(f, t_rx_s, source + ":" + typ, s)
             if out is None:  # handler counted and logged the reason
@@ -194,6 +213,15 @@ class NmeaParser:
             return []
 
     # -- helpers -----------------------------------------------------------------------------
+    def _ignored(self, typ: str) -> None:
+        """Count a sentence type we do not read; garbage invents types without end, so only
+        the first MAX_IGNORED_TYPES get their own counter (memory stays bounded)."""
+        key = "ignored:" + typ
+        counts = self.health.counts
+        if key not in counts and sum(k.startswith("ignored:") for k in counts) >= MAX_IGNORED_TYPES:
+            key = "ignored:other"
+        counts[key] += 1
+
     def _reject(self, kind: str, t: float, line: str) -> None:
         self.health.bad(kind, t, line)
         return None
@@ -226,6 +254,8 @@ class NmeaParser:
         hdg = _num(self._field(f, 1))
         dev = _num(self._field(f, 2))
         var = _num(self._field(f, 4))
+        if abs(dev) > MAX_VARIATION_DEG or abs(var) > MAX_VARIATION_DEG:
+            return self._reject("out_of_range", t, line)
         if not math.isnan(var):
             self._variation_deg = _ew(var, self._field(f, 5))
         dev = 0.0 if math.isnan(dev) else _ew(dev, self._field(f, 3))
@@ -368,6 +398,8 @@ class NmeaParser:
         if day is not None:
             self._date_unix_s = day
         var = _num(self._field(f, 10))
+        if abs(var) > MAX_VARIATION_DEG:
+            return self._reject("out_of_range", t, line)
         if not math.isnan(var):
             self._variation_deg = _ew(var, self._field(f, 11))
         if self._field(f, 2) != "A":
@@ -423,11 +455,12 @@ class NmeaParser:
 
     def _zda(self, f, t, src, line):
         try:
-            date = ymd_unix_s(int(f[4]), int(f[3]), int(f[2]))
+            day, mon, year = int(f[2]), int(f[3]), int(f[4])
         except (ValueError, IndexError):
-            date = None
-        if date is None:
             return self._reject("bad_field", t, line)
+        date = ymd_unix_s(year, mon, day) if DATE_YEARS[0] <= year <= DATE_YEARS[1] else None
+        if date is None:
+            return self._reject("out_of_range", t, line)
         self._date_unix_s = date
         u = self._utc(t, src, hms_s(self._field(f, 1)))
         return self._reject("bad_field", t, line) if u is None else [u]

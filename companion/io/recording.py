@@ -21,12 +21,16 @@ record, unbuffered: a crash loses nothing already written).
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Callable
 from pathlib import Path
-from typing import TextIO
 
 from companion.core.mav import COMPANION_COMPID, make_mav, mavlink
+from companion.core.recordfile import RecordFile
 from companion.formats.nmea_log import format_signalk, format_tag_block
 from companion.formats.tlog import TlogWriter
+
+log = logging.getLogger("companion")
 
 TUNNEL_NMEA = 32800
 TUNNEL_NMEA_CONT = 32801
@@ -46,55 +50,103 @@ def tunnel_nmea_messages(line: bytes, source_index: int) -> list:
     return out
 
 
+class OutputGuard:
+    """One output file that may fail (full disk, I/O error, device gone): a failed write
+    pauses this output alone, said once as a warning; it is retried every ``retry_s`` (input
+    time) and said again when it writes again. Records not written are counted (``lost``).
+    The writers cut a failed record off (companion.core.recordfile), so the file always ends
+    on a record boundary."""
+
+    def __init__(self, name: str, retry_s: float = 2.0) -> None:
+        self.name = name
+        self.retry_s = retry_s
+        self.ok = True
+        self.lost = 0
+        self.failures = 0
+        self.error = ""
+        self._retry_at = -float("inf")
+
+    def write(self, t_s: float, fn: Callable[[], object]) -> bool:
+        """Run ``fn`` (one record's write) unless paused; False when the record was lost."""
+        if not self.ok and t_s < self._retry_at:
+            self.lost += 1
+            return False
+        try:
+            fn()
+        except (OSError, ValueError) as e:
+            self.lost += 1
+            self._retry_at = t_s + self.retry_s
+            if self.ok:
+                self.ok = False
+                self.failures += 1
+                self.error = str(getattr(e, "strerror", None) or e)
+                log.warning("%s: write failed (%s); this output paused, retried every %.0f s, "
+                            "the other outputs go on", self.name, self.error, self.retry_s)
+            return False
+        if not self.ok:
+            self.ok = True
+            log.warning("%s: writing again (%d records lost while it failed)", self.name, self.lost)
+        return True
+
+    def status(self) -> dict:
+        return {"ok": self.ok, "lost": self.lost, "failures": self.failures, "error": self.error}
+
+
 class Recorder:
-    """tlog (MAVLink in/out + NMEA as TUNNEL) and optional raw NMEA capture."""
+    """tlog (MAVLink in/out + NMEA as TUNNEL) and optional raw NMEA capture; a failing file
+    (full disk) is paused and retried (:class:`OutputGuard`), never the end of the run."""
 
     def __init__(self, tlog_path: str | Path | None, nmea_path: str | Path | None = None,
                  nmea_format: str = "tag", sysid: int = 1, append: bool = False) -> None:
         if nmea_format not in ("tag", "signalk"):
             raise ValueError(f"unknown NMEA log format {nmea_format!r}: use 'tag' or 'signalk'")
         self._tlog = TlogWriter(tlog_path, append=append) if tlog_path else None
+        self.tlog_guard = OutputGuard(f"tlog {tlog_path}")
+        self.nmea_guard = OutputGuard(f"NMEA capture {nmea_path}")
         self._mav = make_mav(sysid, COMPANION_COMPID)
         self._fmt = format_tag_block if nmea_format == "tag" else format_signalk
-        self._nmea: TextIO | None = None
+        self._nmea: RecordFile | None = None
         if nmea_path:
             p = Path(nmea_path)
             p.parent.mkdir(parents=True, exist_ok=True)
-            self._nmea = open(p, "a" if append else "w", encoding="ascii", errors="replace",
-                              newline="\n", buffering=1)  # line buffered: one record per line
+            self._nmea = RecordFile(p, append=append)  # one whole line per record
         self.records = 0
 
     def mavlink_in(self, unix_s: float, msg_or_bytes, link: int = 0) -> None:
         """A received MAVLink message (pymavlink message or its raw packet bytes)."""
         if self._tlog is None:
             return
+        tlog = self._tlog
         buf = msg_or_bytes if isinstance(msg_or_bytes, (bytes, bytearray)) else msg_or_bytes.get_msgbuf()
-        self._tlog.write_packet(unix_s, bytes(buf), link & 3)
-        self.records += 1
+        if self.tlog_guard.write(unix_s, lambda: tlog.write_packet(unix_s, bytes(buf), link & 3)):
+            self.records += 1
 
     def mavlink_out(self, unix_s: float, packet: bytes) -> None:
-        if self._tlog is not None:
-            self._tlog.write_packet(unix_s, packet, OUT_LINK)
+        tlog = self._tlog
+        if tlog is not None and self.tlog_guard.write(unix_s, lambda: tlog.write_packet(unix_s, packet, OUT_LINK)):
             self.records += 1
 
     def nmea(self, unix_s: float, line: str | bytes, source_index: int = 0) -> None:
         """A received NMEA line: into the tlog as TUNNEL and into the raw capture."""
         raw = line.encode("ascii", "replace") if isinstance(line, str) else bytes(line)
-        if self._tlog is not None:
+        tlog = self._tlog
+        if tlog is not None:
             for m in tunnel_nmea_messages(raw, source_index):
-                self._tlog.write_msg(unix_s, m, self._mav, link=0)
-                self.records += 1
-        if self._nmea is not None:
+                if self.tlog_guard.write(unix_s, lambda m=m: tlog.write_msg(unix_s, m, self._mav, link=0)):
+                    self.records += 1
+        cap = self._nmea
+        if cap is not None:
             text = raw.decode("ascii", "replace").strip()
             if text:
-                self._nmea.write(self._fmt(text, unix_s) + "\n")
+                self.nmea_guard.write(unix_s, lambda: cap.write(self._fmt(text, unix_s) + "\n"))
 
     def tick(self, unix_s: float) -> None:
         """The live loop advanced the clock with no input (see TUNNEL_TICK)."""
-        if self._tlog is not None:
+        tlog = self._tlog
+        if tlog is not None:
             m = mavlink.MAVLink_tunnel_message(0, 0, TUNNEL_TICK, 0, [0] * 128)
-            self._tlog.write_msg(unix_s, m, self._mav, link=0)
-            self.records += 1
+            if self.tlog_guard.write(unix_s, lambda: tlog.write_msg(unix_s, m, self._mav, link=0)):
+                self.records += 1
 
     def close(self) -> None:
         if self._tlog is not None:
@@ -110,4 +162,4 @@ class Recorder:
         self.close()
 
 
-__all__ = ["OUT_LINK", "Recorder", "TUNNEL_NMEA", "TUNNEL_NMEA_CONT", "tunnel_nmea_messages"]
+__all__ = ["OUT_LINK", "OutputGuard", "Recorder", "TUNNEL_NMEA", "TUNNEL_NMEA_CONT", "tunnel_nmea_messages"]

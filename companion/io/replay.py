@@ -14,7 +14,9 @@ NMEA files: TAG-block ``c:`` and Signal K ``<ms>;N;`` lines carry their receive 
 (companion.formats.nmea_log). Bare NMEA is timed from its own RMC / GGA / ZDA clock: the lines
 between two clock ticks get times spread evenly over that interval (a sensor's 10 Hz lines
 within a GPS second then keep their order and roughly their spacing). Lines before the first
-tick get the first tick's time. '#' comment lines are skipped.
+tick get the first tick's time. A tick more than an hour from the previous one is believed
+only when the next tick agrees with it (a single RMC with a wrong date is skipped). '#'
+comment lines are skipped.
 
 Records with equal times keep file order then line order, so the same files give the same
 sequence (and the same states CSV, companion.formats.states_csv) every time.
@@ -127,6 +129,9 @@ def iter_nmea_log(path: str | Path, source: str = "nmea0", max_span_s: float = 2
     date_s = [0.0]
     dated = _has_dated_clock(path)
     last_dt = 1.0
+    jump_s = 3600.0             # ticks further than this from the last one need confirming
+    cand: float | None = None   # such a tick, waiting for the next one
+    t_last = 0.0
     with open(path, encoding="ascii", errors="replace", newline=None) as fh:
         for raw in fh:
             line = raw.strip()
@@ -142,6 +147,18 @@ def iter_nmea_log(path: str | Path, source: str = "nmea0", max_span_s: float = 2
             if clk is not None and t_tick is not None and date_s[0] == 0.0 and clk < t_tick - 43200.0:
                 date_s[0] += 86400.0  # GGA-only log over midnight: the time of day wrapped
                 clk += 86400.0
+            if clk is not None and t_tick is not None and not -jump_s <= clk - t_tick <= jump_s:
+                # A tick far from the clock so far: believed only when the next tick agrees
+                # (one RMC dated 2079 must not stop the clock for the rest of the log).
+                if cand is None or not -jump_s <= clk - cand <= jump_s:
+                    cand, clk = clk, None
+                else:
+                    cand, t_tick = None, None
+                    for k, b in enumerate(bare):
+                        yield Record(t_last + min(last_dt, max_span_s) * k / len(bare), "nmea", b, source)
+                    bare = []
+            elif clk is not None:
+                cand = None  # the clock goes on: a waiting far tick was a single bad one
             if clk is not None and (t_tick is None or clk > t_tick):
                 if t_tick is None:
                     t0, span = clk, 0.0
@@ -153,7 +170,7 @@ def iter_nmea_log(path: str | Path, source: str = "nmea0", max_span_s: float = 2
                 for k, b in enumerate(bare):
                     yield Record(t0 + span * k / len(bare), "nmea", b, source)
                 bare = []
-                t_tick = clk
+                t_tick = t_last = clk
             bare.append(sentence)
     if bare:
         t0 = t_tick if t_tick is not None else 0.0
