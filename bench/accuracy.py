@@ -41,7 +41,13 @@ from companion.filter.observer import CurrentObserver, ObserverConfig  # noqa: E
 from companion.formats.truth import to_ship_state, with_sensor_noise  # noqa: E402
 from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
 from companion.predict.predictor import PredictConfig, Predictor  # noqa: E402
-from sim_bridge.sim.manoeuvres import ShaftStep, TurningCircle, ZigZag, thesis_excitation  # noqa: E402
+from sim_bridge.sim.manoeuvres import (  # noqa: E402
+    ShaftStep,
+    Then,  # noqa: E402
+    TurningCircle,
+    ZigZag,
+    thesis_excitation,
+)
 from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
 
 L_M = 175.0
@@ -49,19 +55,6 @@ HORIZONS = (30.0, 60.0, 120.0)
 PREDICTORS = ("model", "ctrv", "dr")
 
 
-class Then:
-    """Scenario ``a`` until ``at_s``, then ``b``."""
-
-    def __init__(self, a, b, at_s: float) -> None:
-        self.a, self.b, self.at_s = a, b, at_s
-
-    def bind(self, n0_rpm: float) -> None:
-        for x in (self.a, self.b):
-            if hasattr(x, "bind"):
-                x.bind(n0_rpm)
-
-    def commands(self, t_s, truth, psi0_rad):
-        return (self.a if t_s < self.at_s else self.b).commands(t_s, truth, psi0_rad)
 
 
 CUR = dict(current_set_deg=290.0, current_drift_kn=1.5)
