@@ -21,21 +21,11 @@ from companion.filter.current import CurrentEstimator
 from companion.formats.truth import to_ship_state, with_sensor_noise
 from companion.ident.identify import IdentConfig, Identifier
 from companion.predict.predictor import PredictConfig, Predictor
-from sim_bridge.sim.manoeuvres import TurningCircle, ZigZag
+from sim_bridge.sim.manoeuvres import Then, TurningCircle, ZigZag
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
 L = 175.0
 H = 120.0
-
-
-class _Then:
-    """Scenario ``a`` until ``at_s``, then ``b``."""
-
-    def __init__(self, a, b, at_s):
-        self.a, self.b, self.at_s = a, b, at_s
-
-    def commands(self, t_s, truth, psi0_rad):
-        return (self.a if t_s < self.at_s else self.b).commands(t_s, truth, psi0_rad)
 
 
 @functools.cache
@@ -45,7 +35,7 @@ def run(name: str, linear: bool = False):
     scen, t0, t1, every, over, noisy = {
         "zigzag20_cur": (lambda: ZigZag(20.0, 20.0), 240.0, 360.0, 4.0,
                          dict(current_set_deg=290.0, current_drift_kn=1.5), False),
-        "steady_turn": (lambda: _Then(ZigZag(10.0, 10.0), TurningCircle(15.0), 200.0), 300.0, 400.0,
+        "steady_turn": (lambda: Then(ZigZag(10.0, 10.0), TurningCircle(15.0), 200.0), 300.0, 400.0,
                         5.0, {}, False),
         "zigzag20_noisy": (lambda: ZigZag(20.0, 20.0), 240.0, 360.0, 4.0, {}, True),
     }[name]
