@@ -1,6 +1,7 @@
 """UDP flood on one socket: NMEA sentences (one per datagram) at RATE/s for S seconds into a
 companion udpin link; prints how many arrived and how many the kernel dropped (SO_RXQ_OVFL),
-which together must equal what was sent. Usage: bench_flood.py [RATE ...] (default 10k..100k).
+or at the link's full input queue, which together must equal what was sent.
+Usage: bench_flood.py [RATE ...] (default 10k..100k).
 """
 
 from __future__ import annotations
@@ -31,11 +32,15 @@ def flood(rate: int, dur_s: float = 2.0) -> tuple[int, int, int]:
         time.sleep(0.001)
     got = 0
     t_end = time.monotonic() + 3.0
-    while time.monotonic() < t_end and got + link.status()["rx_dropped"] < n:
+    def dropped_now() -> int:  # by the kernel (SO_RXQ_OVFL) and at the full input queue
+        st = link.status()
+        return st["rx_dropped"] + st["dropped_queue_full"]
+
+    while time.monotonic() < t_end and got + dropped_now() < n:
         got += len(link.drain())
         time.sleep(0.05)
     got += len(link.drain())
-    dropped = link.status()["rx_dropped"]
+    dropped = dropped_now()
     link.stop()
     tx.close()
     return n, got, dropped
