@@ -223,16 +223,12 @@ def _cmd_run(args) -> int:
         return run_bridge(sim, args)
     duration = _duration(args, sim)
     total = int(round(duration / sim.h))
-    every = horizon = 0
-    if args.held_truth_csv:
-        every_s = args.held_truth_every if args.held_truth_every is not None else 10.0
-        horizon_s = args.held_truth_horizon if args.held_truth_horizon is not None else 120.0
-        every, horizon = int(round(every_s / sim.h)), int(round(horizon_s / sim.h))
-        if every <= 0 or horizon <= 0:
-            raise UsageError(f"--held-truth-every and --held-truth-horizon must be at least the step {sim.h:g} s")
+    if args.held_truth_csv and any(x is not None and int(round(x / sim.h)) <= 0
+                                   for x in (args.held_truth_every, args.held_truth_horizon)):
+        raise UsageError(f"--held-truth-every and --held-truth-horizon must be at least the step {sim.h:g} s")
     try:
-        files = TruthFiles(sim, args.truth_csv, args.held_truth_csv, every * sim.h or 10.0,
-                           horizon * sim.h or 120.0)
+        files = TruthFiles(sim, args.truth_csv, args.held_truth_csv, args.held_truth_every,
+                           args.held_truth_horizon)
     except OSError as e:
         raise UsageError(f"cannot write {e.filename}: {e.strerror}") from None
     samples = []
@@ -261,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--held-truth-every", type=_positive("--held-truth-every"), metavar="S",
                     help="fork interval (default 10 s)")
     pr.add_argument("--held-truth-horizon", type=_positive("--held-truth-horizon"), metavar="H",
-                    help="held horizon (default 120 s)")
+                    help="held horizon (default 120 s + the fork interval)")
     try:
         from sim_bridge.io.bridge import add_bridge_arguments
         add_bridge_arguments(pr)

@@ -330,8 +330,8 @@ def run_bridge(sim, args: argparse.Namespace) -> int:
             tlog = TlogWriter(args.tlog)
         truth_files = TruthFiles(sim, getattr(args, "truth_csv", None),
                                  getattr(args, "held_truth_csv", None),
-                                 getattr(args, "held_truth_every", None) or 10.0,
-                                 getattr(args, "held_truth_horizon", None) or 120.0)
+                                 getattr(args, "held_truth_every", None),
+                                 getattr(args, "held_truth_horizon", None))
     except (ValueError, UrlError) as e:
         return fail(str(e))
     except OSError as e:

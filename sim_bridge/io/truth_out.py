@@ -11,13 +11,23 @@ def _fmt(x: float) -> str:
     return repr(x)   # shortest round-trip: bit-exact CSV
 
 
+HELD_EVERY_S = 10.0
+HELD_HORIZON_S = 120.0
+
+
 class TruthFiles:
     """Call ``record(sim)`` once per simulator step, before stepping: writes the truth row and,
-    every ``every_s``, the held-order fork (orders held for ``horizon_s``, docs/design.md sec. 7b)."""
+    every ``every_s``, the held-order fork (orders held for ``horizon_s``, docs/design.md sec. 7b).
+
+    Defaults: a fork every 10 s, held for 120 s plus the fork interval, so a 120 s prediction
+    made at any instant until the next fork still has its held-order end point (``companion
+    report`` scores a prediction at t against the fork before it, at t + 120 s)."""
 
     def __init__(self, sim, truth_csv: str | None, held_csv: str | None,
-                 every_s: float = 10.0, horizon_s: float = 120.0) -> None:
+                 every_s: float | None = None, horizon_s: float | None = None) -> None:
         self.sim = sim
+        every_s = HELD_EVERY_S if every_s is None else every_s
+        horizon_s = HELD_HORIZON_S + every_s if horizon_s is None else horizon_s
         self.every = max(1, int(round(every_s / sim.h)))
         self.horizon = max(1, int(round(horizon_s / sim.h)))
         self.k = 0
