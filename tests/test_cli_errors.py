@@ -13,7 +13,8 @@ import pytest
 from companion.app.config import Config, vessel_identity
 from e2e_util import child_env, need
 
-pytestmark = pytest.mark.timeout(120)
+# ~45 interpreter starts, two at a time: ~45 s on a quiet 2-core machine, 3-4x that under load
+pytestmark = pytest.mark.timeout(480)
 
 # {tmp} is replaced by the test's temporary directory, {busy} by a TCP port in use.
 COMPANION_CASES = {
@@ -110,7 +111,7 @@ def setup(tmp_path_factory):
 
 def _run(setup, exe: str, args: list[str]):
     argv = [a.format(tmp=setup["tmp"], busy=setup["busy"]) for a in args]
-    r = subprocess.run([exe, *argv], capture_output=True, timeout=60, env=setup["env"], cwd=setup["tmp"])
+    r = subprocess.run([exe, *argv], capture_output=True, timeout=180, env=setup["env"], cwd=setup["tmp"])
     return r.returncode, r.stderr.decode(errors="replace"), r.stdout.decode(errors="replace")
 
 
