@@ -38,10 +38,7 @@ from companion.core.recordfile import RecordFile  # noqa: E402
 from companion.engine.pipeline import Pipeline  # noqa: E402
 from companion.engine.sinks import Sinks  # noqa: E402
 from companion.formats.nmea_log import format_tag_block, nmea_checksum  # noqa: E402
-from sim_bridge.io.bridge import Bridge  # noqa: E402
-from sim_bridge.io.faults import Faults  # noqa: E402
-from sim_bridge.io.nmea_out import NmeaRenderer  # noqa: E402
-from sim_bridge.io.sensors import SensorSuite  # noqa: E402
+from sim_bridge.io.bridge import nmea_sentences
 from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
 from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
 
@@ -58,13 +55,7 @@ def rss_mb() -> float:
 
 
 def one_hour(scenario: str) -> list[tuple[float, str]]:
-    bridge = Bridge(Simulator(SimConfig(), get_scenario(scenario)), SensorSuite(), NmeaRenderer(), None,
-                    Faults(), start_epoch_s=EPOCH)
-    out = []
-    while bridge.t_s < HOUR_S:
-        for o in bridge.step():
-            out.append((o.t_s, o.data.rstrip(b"\r\n").decode("ascii")))
-    return out
+    return nmea_sentences(Simulator(SimConfig(), get_scenario(scenario)), HOUR_S, EPOCH)
 
 
 def cs(body: str) -> str:

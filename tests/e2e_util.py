@@ -161,6 +161,22 @@ class Procs:
 
 
 # -- peers -------------------------------------------------------------------------------
+def start_mavproxy(procs: Procs, mavproxy: str, tmp: Path, vehicle_tcp_port: int, second_master_udp_port: int,
+                   out_udp_ports: tuple[int, ...], cmd: str) -> tuple[Proc, Path]:
+    """MAVProxy as users run it: the vehicle on TCP, a second ``--master`` on UDP (where the
+    companion can send), one ``--out`` per port, daemon mode, its tlog and state in
+    ``tmp/mavproxy``; ``cmd`` run at start. (process, its directory)"""
+    mp_dir = tmp / "mavproxy"
+    mp_dir.mkdir()
+    outs = [a for port in out_udp_ports for a in ("--out", f"udp:127.0.0.1:{port}")]
+    p = procs.start("mavproxy", [
+        mavproxy, "--master", f"tcp:127.0.0.1:{vehicle_tcp_port}",
+        "--master", f"udpin:127.0.0.1:{second_master_udp_port}", *outs,
+        "--daemon", "--non-interactive", "--state-basedir", str(mp_dir), "--logfile", "mav.tlog",
+        "--cmd", cmd], cwd=mp_dir)
+    return p, mp_dir
+
+
 _PTY_RE = re.compile(rb"PTY is (\S+)")
 
 
@@ -263,6 +279,25 @@ def read_jsonl(path: Path, allow_partial_last: bool = False) -> list[dict]:
                 break
             raise AssertionError(f"{path}: line {i + 1} of {len(lines)} is not valid JSON: {ln[:120]!r}") from e
     return out
+
+
+def tlog_records(data: bytes) -> tuple[int, int]:
+    """(complete records, trailing bytes) of a tlog, by walking its framing (8-byte big-endian
+    time, then one MAVLink 1 or 2 packet, signature included): independent of any reader."""
+    i = n = 0
+    while i + 10 <= len(data):
+        magic = data[i + 8]
+        if magic == 0xFD:
+            plen = 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
+        elif magic == 0xFE:
+            plen = 8 + data[i + 9]
+        else:
+            raise AssertionError(f"no MAVLink packet at byte {i + 8} (record {n})")
+        if i + 8 + plen > len(data):
+            break
+        i += 8 + plen
+        n += 1
+    return n, len(data) - i
 
 
 def mavlogdump_types(tlog: Path, timeout_s: float = 60.0, extra: tuple = ()) -> tuple[int, dict[str, int], str]:

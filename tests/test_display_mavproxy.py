@@ -22,7 +22,17 @@ from companion.core.geo import LocalFrame
 from companion.formats.advisory import AdvisoryConfig, AdvisoryEncoder
 from companion.formats.predictions import Prediction
 from companion.formats.predpath_decode import decode_predpath
-from e2e_util import MavListener, Procs, child_env, free_port, metres_between, need, wait_for, wait_tcp_listening
+from e2e_util import (
+    MavListener,
+    Procs,
+    child_env,
+    free_port,
+    metres_between,
+    need,
+    start_mavproxy,
+    wait_for,
+    wait_tcp_listening,
+)
 
 mc = pytest.importorskip("companion.display.mavproxy_companion")
 
@@ -151,13 +161,8 @@ def test_module_in_a_real_mavproxy_decodes_the_companions_paths(tmp_path):
         procs.start("bridge", [need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "600",
                                "--realtime", "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}"])
         wait_tcp_listening(mav_port)
-        mp_dir = tmp_path / "mavproxy"
-        mp_dir.mkdir()
-        mp = procs.start("mavproxy", [
-            mavproxy, "--master", f"tcp:127.0.0.1:{mav_port}", "--master", f"udpin:127.0.0.1:{s_port}",
-            "--out", f"udp:127.0.0.1:{q_port}", "--out", f"udp:127.0.0.1:{listener.port}",
-            "--daemon", "--non-interactive", "--state-basedir", str(mp_dir), "--logfile", "mav.tlog",
-            "--cmd", "module load companion.display.mavproxy_companion; repeat add 1 companion status"], cwd=mp_dir)
+        mp, _ = start_mavproxy(procs, mavproxy, tmp_path, mav_port, s_port, (q_port, listener.port),
+                                    "module load companion.display.mavproxy_companion; repeat add 1 companion status")
         listener.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 1, 60.0,
                       "vehicle HEARTBEAT through MAVProxy")
         pred = tmp_path / "p.jsonl"

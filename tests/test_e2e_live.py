@@ -16,10 +16,8 @@ from __future__ import annotations
 import hashlib
 import json
 import statistics
-import struct
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 
@@ -38,6 +36,7 @@ from e2e_util import (
     need,
     read_jsonl,
     socat_pty_pair,
+    tlog_records,
     wait_for,
     wait_tcp_listening,
 )
@@ -200,26 +199,6 @@ def test_replay_of_the_live_tlog_gives_the_same_predictions_bit_for_bit(live):
 # --------------------------------------------------------------------------------------------
 # 5: kill -9 in the middle
 # --------------------------------------------------------------------------------------------
-def _tlog_records(path: Path) -> tuple[int, int]:
-    """(complete records, trailing bytes) by walking the 8-byte time + packet framing."""
-    data = path.read_bytes()
-    i = n = 0
-    while i + 10 <= len(data):
-        magic = data[i + 8]
-        if magic == 0xFD:
-            plen = 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
-        elif magic == 0xFE:
-            plen = 8 + data[i + 9]
-        else:
-            raise AssertionError(f"{path}: no MAVLink packet at byte {i + 8} (record {n})")
-        if i + 8 + plen > len(data):
-            break
-        struct.unpack_from(">Q", data, i)
-        i += 8 + plen
-        n += 1
-    return n, len(data) - i
-
-
 def test_kill_9_then_restart_warm_starts_and_the_files_stay_readable(tmp_path):
     env = child_env(tmp_path)
     procs = Procs(tmp_path, env)
@@ -245,15 +224,17 @@ def test_kill_9_then_restart_warm_starts_and_the_files_stay_readable(tmp_path):
         # B: warm start, killed with SIGKILL while predictions flow.
         b_tlog, b_pred = tmp_path / "b.tlog", tmp_path / "b.jsonl"
         b = procs.start("companion_b", base + ["--tlog", b_tlog, "--predictions", b_pred])
-        wait_for(lambda: b_pred.is_file() and b_pred.read_bytes().count(b"\n") >= 8, 40,
-                 what="8 predictions from run B")
+        # 9 lines: the 9th prediction's PREDPATH may not be in the tlog yet at the kill (the
+        # predictions line is written first), the 8th's is, a second earlier
+        wait_for(lambda: b_pred.is_file() and b_pred.read_bytes().count(b"\n") >= 9, 40,
+                 what="9 predictions from run B")
         digest = hashlib.sha256(saved).hexdigest()[:16]
         assert f"warm start from {model} (sha256 {digest})" in b.stderr()
         assert "does not fit" not in b.stderr()
         assert b.kill9() == -9
 
         # The tlog is readable up to its last record, by mavlogdump and by a framing walk.
-        n_rec, tail = _tlog_records(b_tlog)
+        n_rec, tail = tlog_records(b_tlog.read_bytes())
         rc, counts, err = mavlogdump_types(b_tlog)
         total = sum(counts.values())
         print(f"after kill -9: tlog {n_rec} complete records (+{tail} trailing bytes), mavlogdump exit {rc} "

@@ -43,6 +43,7 @@ from e2e_util import (
     need,
     read_jsonl,
     read_truth_csv,
+    start_mavproxy,
     wait_for,
     wait_tcp_listening,
 )
@@ -66,13 +67,8 @@ def test_companion_behind_mavproxy_reaches_a_ground_station_on_another_output(tm
         procs.start("bridge", [need("sim-bridge"), "run", "--scenario", "zigzag20", "--duration", "600",
                                "--realtime", "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}"])
         wait_tcp_listening(mav_port)
-        mp_dir = tmp_path / "mavproxy"
-        mp_dir.mkdir()
-        mp = procs.start("mavproxy", [
-            mavproxy, "--master", f"tcp:127.0.0.1:{mav_port}", "--master", f"udpin:127.0.0.1:{s_port}",
-            "--out", f"udp:127.0.0.1:{q_port}", "--out", f"udp:127.0.0.1:{listener.port}",
-            "--daemon", "--non-interactive", "--state-basedir", str(mp_dir), "--logfile", "mav.tlog",
-            "--cmd", "set flushlogs True"], cwd=mp_dir)
+        mp, mp_dir = start_mavproxy(procs, mavproxy, tmp_path, mav_port, s_port, (q_port, listener.port),
+                                    "set flushlogs True")
         # MAVProxy is up when the vehicle's heartbeat comes out of its output
         listener.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 1, 60.0,
                       "vehicle HEARTBEAT through MAVProxy")

@@ -13,10 +13,7 @@ from companion.core.events import PredictionEvent, StatusEvent
 from companion.engine.pipeline import Pipeline
 from companion.formats.nmea_log import format_tag_block
 from companion.io.replay import iter_nmea_log
-from sim_bridge.io.bridge import Bridge
-from sim_bridge.io.faults import Faults
-from sim_bridge.io.nmea_out import NmeaRenderer
-from sim_bridge.io.sensors import SensorSuite
+from sim_bridge.io.bridge import nmea_sentences
 from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
@@ -26,13 +23,7 @@ T_FEED_S = 40.0
 
 def _lines(duration_s=T_FEED_S):
     """(sim time, bare sentence) of the bridge's NMEA for ``duration_s``."""
-    bridge = Bridge(Simulator(SimConfig(), get_scenario("zigzag20")), SensorSuite(), NmeaRenderer(), None,
-                    Faults(), start_epoch_s=EPOCH)
-    out = []
-    while bridge.t_s < duration_s:
-        for o in bridge.step():
-            out.append((o.t_s, o.data.rstrip(b"\r\n").decode("ascii")))
-    return out
+    return nmea_sentences(Simulator(SimConfig(), get_scenario("zigzag20")), duration_s, EPOCH)
 
 
 @pytest.fixture(scope="module")

@@ -33,11 +33,8 @@ import pytest
 
 from companion.app.config import Config, vessel_identity
 from companion.formats.nmea_log import format_tag_block
-from e2e_util import MavListener, Procs, child_env, free_port, mavlink_msg_module, named, need, wait_for
-from sim_bridge.io.bridge import Bridge
-from sim_bridge.io.faults import Faults
-from sim_bridge.io.nmea_out import NmeaRenderer
-from sim_bridge.io.sensors import SensorSuite
+from e2e_util import MavListener, Procs, child_env, free_port, mavlink_msg_module, named, need, tlog_records, wait_for
+from sim_bridge.io.bridge import nmea_sentences
 from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
@@ -49,13 +46,7 @@ RESUME_S = 2.0           # advisory output must be back this soon after a fault 
 
 
 def _lines():
-    bridge = Bridge(Simulator(SimConfig(), get_scenario("zigzag20")), SensorSuite(), NmeaRenderer(), None,
-                    Faults(), start_epoch_s=EPOCH)
-    out = []
-    while bridge.t_s < FEED_S:
-        for o in bridge.step():
-            out.append((o.t_s, o.data.rstrip(b"\r\n").decode("ascii")))
-    return out
+    return nmea_sentences(Simulator(SimConfig(), get_scenario("zigzag20")), FEED_S, EPOCH)
 
 
 class Feed:
@@ -145,24 +136,6 @@ class Feed:
         self._th.join(2.0)
         self.tcp_down()
         self.udp.close()
-
-
-def _whole_tlog(data: bytes) -> tuple[int, int]:
-    """(complete MAVLink records, trailing bytes) by walking the tlog framing."""
-    i = n = 0
-    while i + 10 <= len(data):
-        magic = data[i + 8]
-        if magic == 0xFD:
-            plen = 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
-        elif magic == 0xFE:
-            plen = 8 + data[i + 9]
-        else:
-            raise AssertionError(f"no MAVLink record at byte {i} (record {n})")
-        if i + 8 + plen > len(data):
-            break
-        i += 8 + plen
-        n += 1
-    return n, len(data) - i
 
 
 def _jsonl_whole(data: bytes) -> int:
@@ -411,7 +384,7 @@ def test_fault_matrix(tmp_path):
         files_before = {k: p.read_bytes() for k, p in files.items()}
         comp.kill9()
         tl = files["tlog"].read_bytes()
-        n_rec, tail = _whole_tlog(tl)
+        n_rec, tail = tlog_records(tl)
         n_pred = _jsonl_whole(files["pred"].read_bytes())
         json.loads(model.read_text())
         lost = sum(not p.read_bytes().startswith(files_before[k][:len(files_before[k])]) for k, p in files.items())
