@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchutil import rss_mb
+
 EPOCH = 1700000000.0
 PROBE_JS = """
 if (!window.__bench) {
@@ -46,12 +48,6 @@ def free_port() -> int:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
-
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
 
 
 def main() -> int:

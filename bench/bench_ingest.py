@@ -11,24 +11,16 @@ from __future__ import annotations
 import argparse
 import gc
 import logging
-import resource
 import time
 import tracemalloc
 
+from benchutil import rss_mb  # noqa: E402
 from companion.filter.prefilter import PreFilter
 from companion.inputs.nmea import NmeaParser
 from sim_bridge.io.nmea_out import NmeaRenderer
 from sim_bridge.io.sensors import SensorSuite
 from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
-
-
-def rss_mb() -> float:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def lines_for(duration_s: float):

@@ -32,6 +32,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from benchutil import rss_mb  # noqa: E402
 from companion.app.config import Config  # noqa: E402
 from companion.core.events import PredictionEvent, StateEvent  # noqa: E402
 from companion.core.mav import make_mav, mavlink  # noqa: E402
@@ -51,13 +52,6 @@ EPOCH = 1700000000.0
 REQUESTED = ("ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD", "SERVO_OUTPUT_RAW", "RPM",
              "SYSTEM_TIME")
 
-
-def rss_mb() -> float:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return math.nan
 
 
 def rss_trimmed_mb() -> float:

@@ -33,6 +33,7 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from benchutil import rss_mb  # noqa: E402
 from companion.app.config import Config  # noqa: E402
 from companion.core.recordfile import RecordFile  # noqa: E402
 from companion.engine.pipeline import Pipeline  # noqa: E402
@@ -45,13 +46,6 @@ from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
 EPOCH = 1700000000.0
 HOUR_S = 3600.0
 
-
-def rss_mb() -> float:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return math.nan
 
 
 def one_hour(scenario: str) -> list[tuple[float, str]]:
