@@ -23,19 +23,25 @@ class MisoTiming(NamedTuple):
     padasip_us: float    # one padasip FilterRLS.adapt on a regressor of the same size
 
 
-def identifier_updates_per_s(duration_s: float = 600.0, clock=time.perf_counter) -> float:
-    """Identifier.update calls per second on the thesis excitation (nonlinear ship, 5 Hz)."""
+def identifier_updates_per_s(duration_s: float = 600.0, clock=time.perf_counter, rounds: int = 3) -> float:
+    """Identifier.update calls per second on the thesis excitation (nonlinear ship, 5 Hz): the
+    fastest of ``rounds`` fresh identifiers over the same states (load on the machine only slows)."""
     sim = Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20, step_s=0.2), thesis_excitation())
     states = [to_ship_state(s) for s in sim.run(duration_s)]
-    ident = Identifier(IdentConfig(surge="nonlinear"))
-    t0 = clock()
-    for s in states:
-        ident.update(s)
-    return len(states) / (clock() - t0)
+    best = float("inf")
+    for _ in range(rounds):
+        ident = Identifier(IdentConfig(surge="nonlinear"))
+        t0 = clock()
+        for s in states:
+            ident.update(s)
+        best = min(best, clock() - t0)
+    return len(states) / best
 
 
-def miso_vs_padasip(n_updates: int = 20000, clock=time.perf_counter) -> MisoTiming:
-    """One sway-roll-yaw MISO (6 base + 5 noise terms) against padasip's RLS, same data."""
+def miso_vs_padasip(n_updates: int = 20000, clock=time.perf_counter, rounds: int = 5) -> MisoTiming:
+    """One sway-roll-yaw MISO (6 base + 5 noise terms) against padasip's RLS, same data. The two
+    run in alternating rounds of ``n_updates / rounds`` and each figure is its fastest round, so
+    other load on the machine affects both alike."""
     import padasip as pa
 
     n = 11
@@ -43,15 +49,18 @@ def miso_vs_padasip(n_updates: int = 20000, clock=time.perf_counter) -> MisoTimi
     X = rng.normal(size=(n_updates, n))
     Y = X @ rng.normal(size=n)
     est = MisoEstimator(n - 5, ElsConfig(nc=5))
-    t0 = clock()
-    for x, y in zip(X, Y):
-        est.update(x[: n - 5], y)
-    ours = (clock() - t0) / n_updates
     f = pa.filters.FilterRLS(n=n, mu=0.99, w="zeros")
-    t0 = clock()
-    for x, y in zip(X, Y):
-        f.adapt(y, x)
-    pad = (clock() - t0) / n_updates
+    ours = pad = float("inf")
+    for chunk in np.array_split(np.arange(n_updates), rounds):
+        Xc, Yc = X[chunk], Y[chunk]
+        t0 = clock()
+        for x, y in zip(Xc, Yc):
+            est.update(x[: n - 5], y)
+        ours = min(ours, (clock() - t0) / len(chunk))
+        t0 = clock()
+        for x, y in zip(Xc, Yc):
+            f.adapt(y, x)
+        pad = min(pad, (clock() - t0) / len(chunk))
     return MisoTiming(n, 1e6 * ours, 1e6 * pad)
 
 

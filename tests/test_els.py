@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.ident.els import FORGETTING_MODES, ElsConfig, MisoEstimator, batch_least_squares
+from companion.ident.els import FORGETTING_MODES, ElsConfig, MisoBank, MisoEstimator, batch_least_squares
 
 
 def _arx_data(n=400, seed=1):
@@ -154,3 +156,43 @@ def test_P_stays_symmetric_positive_definite(data, mode, conditional, lam):
         assert np.isfinite(est.theta).all() and np.isfinite(est.P).all()
         np.testing.assert_array_equal(est.P, est.P.T)
         assert np.linalg.eigvalsh(est.P)[0] > 0.0
+
+
+@pytest.mark.parametrize("mode", FORGETTING_MODES)
+def test_tiny_regressor_is_a_regressor(mode):
+    """A regressor so small that (phi'phi)^2 underflows (a tiny residual carried into the ELS
+    noise columns; hypothesis found it) updates like any other: eq. 3.62 used to divide by
+    zero, the directional form to overflow in (1 - lam)/r (a needless divergence reset)."""
+    est = MisoEstimator(4, ElsConfig(nc=2, forgetting=mode, check_every=1))
+    for x, y in [([0.0] * 4, 1e-170), ([1e-100, 0.0, 0.0, 0.0], 1.0), ([0.0] * 4, 1e-165),
+                 ([1e-160, 1e-161, 0.0, 0.0], 1e-160), ([1e-157, 0.0, 0.0, 0.0], 1.0),
+                 ([1.0, 2.0, 3.0, 4.0], 1.0)]:
+        assert math.isfinite(est.update(np.array(x), y))
+        assert np.isfinite(est.P).all() and np.linalg.eigvalsh(est.P)[0] > 0.0
+        np.testing.assert_array_equal(est.P, est.P.T)
+    assert est.n_divergences == 0
+
+
+@pytest.mark.parametrize("mode", FORGETTING_MODES)
+@pytest.mark.parametrize("conditional", [False, True])
+def test_bank_is_its_members_bit_for_bit(mode, conditional):
+    """MisoBank (the lateral estimators as one stacked update) leaves each member exactly where
+    its own update would, on good data and through rejected, unexcited and tiny points."""
+    rng = np.random.default_rng(7)
+    cfg = ElsConfig(lam=0.99, nc=5, forgetting=mode, conditional=conditional)
+    solo = [MisoEstimator(7, cfg) for _ in range(3)]
+    banked = [MisoEstimator(7, cfg) for _ in range(3)]
+    bank = MisoBank()
+    X = rng.normal(size=(400, 7)) * rng.choice([1e-3, 1.0, 1e3], size=(400, 1))
+    Y = X @ rng.normal(size=(3, 7)).T + 0.1 * rng.normal(size=(400, 3))
+    X[50], Y[60, 1], X[100:160], X[200], X[201] = np.nan, np.inf, X[100], 0.0, 1e-200
+    for x, ys in zip(X, Y):
+        for est, y in zip(solo, ys):
+            est.update(x, y)
+        bank.update(banked, x, list(ys))
+    for a, b in zip(solo, banked):
+        for name in ("theta", "P", "eps"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert (a.n_updates, a.n_skipped, a.n_rejected, a.n_resets, a.n_divergences, a.status, a.resid_var) \
+            == (b.n_updates, b.n_skipped, b.n_rejected, b.n_resets, b.n_divergences, b.status, b.resid_var)
+    assert solo[0].n_updates > 300

@@ -29,11 +29,23 @@ updates are written to be exactly symmetric; eigenvalues are floored at each hea
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 FORGETTING_MODES = ("exponential", "directional", "directional_thesis")
+_TINY = sys.float_info.min      # smallest normal float
+_R_SMALL = 1e-150               # phi'P phi below this: the rank-one update in its scaled form
+
+try:  # numpy's eigvalsh kernel without the wrapper (half the time of an 11 x 11 eigvalsh)
+    from numpy.linalg import _umath_linalg
+
+    def _eigvalsh(P: np.ndarray) -> np.ndarray:
+        w = _umath_linalg.eigvalsh_lo(P, signature="d->d")
+        return w if np.isfinite(w[..., 0]).all() else np.linalg.eigvalsh(P)  # raises as numpy does
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    _eigvalsh = np.linalg.eigvalsh
 
 
 @dataclass
@@ -87,8 +99,14 @@ class MisoEstimator:
         if theta0 is not None:
             self.theta[: len(theta0)] = theta0
         self.P = np.eye(self.n) * self.cfg.p0
-        self.eps = np.zeros(self.cfg.nc)        # eps[k-1], eps[k-2], ... (most recent first)
-        self._phi = np.zeros(self.n)            # regressor work buffer (no per-update allocation)
+        # The regressor buffer; its tail is the residual history eps[k-1], eps[k-2], ... (most
+        # recent first), so building phi copies only the base part. Every array of an
+        # estimator is changed in place, never rebound (MisoBank keeps them as views).
+        self._phi = np.zeros(self.n)
+        self.eps = self._phi[self.n_base:]
+        self._outer = np.empty((self.n, self.n))    # work buffers of the rank-one update
+        self._Pphi = np.empty(self.n)
+        self._Pphi_col = self._Pphi[:, None]
         self._good_theta = self.theta.copy()
         self.n_updates = 0                      # accepted data points
         self.n_skipped = 0                      # conditional updating: data without excitation
@@ -109,7 +127,6 @@ class MisoEstimator:
         """The full ELS regressor for base regressor ``x`` and the current residual history."""
         phi = self._phi
         phi[: self.n_base] = x
-        phi[self.n_base:] = self.eps
         return phi
 
     def predict(self, x: np.ndarray, with_noise: bool = False) -> float:
@@ -123,15 +140,20 @@ class MisoEstimator:
     def update(self, x: np.ndarray, y: float) -> float:
         """One data point. Returns the prior error ``y - phi^T theta[k-1]`` (nan if rejected)."""
         cfg = self.cfg
-        if not math.isfinite(y) or not np.isfinite(x).all():
-            self.n_rejected += 1
-            return math.nan
-        phi = self.regressor(x)
+        phi = self._phi
+        phi[: self.n_base] = x
         P = self.P
-        Pphi = P @ phi
-        r = float(phi @ Pphi)
-        e = y - float(phi @ self.theta)
-        if not (math.isfinite(r) and math.isfinite(e)) or r < 0.0:
+        # ndarray.dot: the same BLAS calls as @ with less overhead per call
+        Pphi = np.dot(P, phi, out=self._Pphi)
+        r = float(phi.dot(Pphi))
+        e = y - float(phi.dot(self.theta))
+        if not (r >= 0.0 and math.isfinite(r) and math.isfinite(e)):
+            # A non-finite x or y always shows here (P has a positive diagonal, so a nan or
+            # inf in phi makes phi'P phi non-finite): the finiteness test costs nothing on
+            # good data.
+            if not math.isfinite(y) or not np.isfinite(x).all():
+                self.n_rejected += 1
+                return math.nan
             self._diverged("non-finite or negative phi'P phi")
             return math.nan
         self.last_error = e
@@ -145,34 +167,52 @@ class MisoEstimator:
             return e
         lam = cfg.lam
         mode = cfg.forgetting
-        if mode == "exponential":
+        if mode == "directional":
+            self.theta += Pphi * (e / (1.0 + r))
+            if r >= _R_SMALL:
+                # P -= s Pphi Pphi^T: the outer product is exactly symmetric, so P stays so.
+                # 1 + beta r = lam (1 + r) > 0: never singular.
+                o = np.multiply(self._Pphi_col, Pphi, out=self._outer)
+                o *= (lam - (1.0 - lam) / r) / (lam * (1.0 + r))
+                P -= o
+            elif r > 0.0:
+                # A regressor so small that (1 - lam)/r would overflow: the same update with
+                # w = Pphi/sqrt(r), whose size is bounded by P's.
+                w = Pphi / math.sqrt(r)
+                P -= np.multiply.outer(w, w) * ((lam * r - (1.0 - lam)) / (lam * (1.0 + r)))
+        elif mode == "exponential":
             den = lam + r
             self.theta += Pphi * (e / den)
-            # outer(Pphi, Pphi) is exactly symmetric, so P stays exactly symmetric.
-            P -= np.multiply.outer(Pphi, Pphi) * (1.0 / den)
+            o = np.multiply(self._Pphi_col, Pphi, out=self._outer)
+            o *= 1.0 / den
+            P -= o
             P *= 1.0 / lam
-        elif mode == "directional":
-            self.theta += Pphi * (e / (1.0 + r))
-            if r > 0.0:
-                beta = lam - (1.0 - lam) / r
-                # 1 + beta r = lam (1 + r) > 0: never singular.
-                P -= np.multiply.outer(Pphi, Pphi) * (beta / (lam * (1.0 + r)))
         else:  # directional_thesis, eq. 3.62, information form
             try:
                 R = np.linalg.inv(P)
                 pp = float(phi @ phi)
-                c = 1.0 + (lam - 1.0) * float(phi @ R @ phi) / (pp * pp) if pp > 0 else 1.0
-                R += c * np.multiply.outer(phi, phi)
+                if pp * pp >= _TINY:
+                    R += (1.0 + (lam - 1.0) * float(phi @ R @ phi) / (pp * pp)) * np.multiply.outer(phi, phi)
+                else:
+                    # phi so small that (phi'phi)^2 underflows: eq. 3.62 with the unit vector
+                    # q = phi/|phi|, R += phi phi' + (lam - 1) q'R q q q' (the same matrix).
+                    big = float(np.abs(phi).max())
+                    q = phi / big if big > 0.0 else phi
+                    nq = math.sqrt(float(q @ q))
+                    if nq > 0.0:
+                        q = q / nq
+                    forget = (lam - 1.0) * float(q @ R @ q)
+                    R += np.multiply.outer(phi, phi)
+                    R += forget * np.multiply.outer(q, q)
                 Pn = np.linalg.inv(R)
             except np.linalg.LinAlgError:
                 self._diverged("singular information matrix (eq. 3.62)")
                 return math.nan
-            Pn = 0.5 * (Pn + Pn.T)
-            self.P = P = Pn
-            self.theta += (Pn @ phi) * e
+            P[:] = 0.5 * (Pn + Pn.T)
+            self.theta += (P @ phi) * e
         self.n_updates += 1
         if cfg.nc:
-            self._push_eps(y - float(phi @ self.theta))     # posterior residual, eq. 3.38
+            self._push_eps(y - float(phi.dot(self.theta)))  # posterior residual, eq. 3.38
         if self.n_updates % cfg.check_every == 0:
             self.check()
         elif not math.isfinite(self.theta[0] + self.theta[-1]):
@@ -180,22 +220,26 @@ class MisoEstimator:
         return e
 
     def _push_eps(self, eps: float) -> None:
-        if self.cfg.nc:
-            self.eps[1:] = self.eps[:-1]
-            self.eps[0] = eps if math.isfinite(eps) else 0.0
+        h = self.eps
+        if len(h):
+            h[1:] = h[:-1]
+            h[0] = eps if math.isfinite(eps) else 0.0
 
     # -- health ----------------------------------------------------------------------------
-    def check(self) -> None:
-        """cond(P), PD floor, automatic reset and divergence detection (every check_every)."""
+    def check(self, eigvals: np.ndarray | None = None) -> None:
+        """cond(P), PD floor, automatic reset and divergence detection (every check_every).
+        ``eigvals``: P's eigenvalues when already computed (MisoBank: one call for all)."""
         cfg = self.cfg
         P = self.P
-        if not (np.isfinite(P).all() and np.isfinite(self.theta).all()):
+        theta_max = float(np.abs(self.theta).max())     # nan or inf if theta is not finite
+        if not math.isfinite(float(P.sum()) + theta_max) \
+                and not (np.isfinite(P).all() and np.isfinite(self.theta).all()):
             self._diverged("non-finite P or theta")
             return
-        if np.abs(self.theta).max() > cfg.theta_max or np.trace(P) > cfg.diverge_trace:
+        if theta_max > cfg.theta_max or P.trace() > cfg.diverge_trace:
             self._diverged("runaway estimate or covariance")
             return
-        w = np.linalg.eigvalsh(P)
+        w = _eigvalsh(P) if eigvals is None else eigvals
         wmax = float(w[-1])
         floor = wmax * 1e-13
         if w[0] <= floor:
@@ -217,7 +261,7 @@ class MisoEstimator:
     def _diverged(self, why: str) -> None:
         self.n_divergences += 1
         self.theta[:] = self._good_theta if np.isfinite(self._good_theta).all() else 0.0
-        self.P = np.eye(self.n) * self.cfg.p0
+        self.P[:] = np.eye(self.n) * self.cfg.p0
         self.eps[:] = 0.0
         self.cond = 1.0
         self.status = f"diverged ({why}) -> reset"
@@ -252,3 +296,99 @@ class MisoEstimator:
             est.theta[: est.n_base] = th[: est.n_base]
             est.status = "warm start (theta only)"
         return est
+
+
+class MisoBank:
+    """Several MISO estimators of one size and one configuration fed the same base regressor
+    (the lateral outputs of the MIMO model, thesis III.B.6: each output its own P), updated as
+    one: their theta, P and regressors live in stacked arrays and each step of
+    ``MisoEstimator.update`` is one numpy operation over the stack. A stacked matmul runs the
+    same BLAS kernel per member as ``ndarray.dot`` and the elementwise steps are the same IEEE
+    operations in the same order, so every member ends bit for bit where its own ``update``
+    would have put it (tests/test_els.py). Off the common path (a non-finite, tiny or
+    unexcited data point, conditional updating, the information-form forgetting, members of
+    different sizes or settings) each member runs its own ``update``.
+
+    ``update(ests, x, ys)``: the estimators (ordinary ``MisoEstimator`` objects: the first time
+    a set is passed their arrays move into the stack and stay their views), the common base
+    regressor ``x`` (each member takes its first ``n_base`` entries) and one output per member.
+    """
+
+    def __init__(self) -> None:
+        self._members: tuple[MisoEstimator, ...] = ()
+        self._fast = False
+
+    def _adopt(self, ests: list[MisoEstimator]) -> None:
+        self._members = tuple(ests)
+        e0 = ests[0]
+        self._fast = (len(ests) > 1 and e0.cfg.forgetting in ("directional", "exponential")
+                      and not e0.cfg.conditional
+                      and all(e.n == e0.n and e.n_base == e0.n_base and e.cfg == e0.cfg for e in ests))
+        if not self._fast:
+            return
+        nb, n = e0.n_base, e0.n
+        self._theta = np.stack([e.theta for e in ests])
+        self._P = np.stack([e.P for e in ests])
+        self._phi = np.stack([e._phi for e in ests])
+        for i, e in enumerate(ests):   # from now on the members' arrays are views of the stack
+            e.theta, e.P, e._phi = self._theta[i], self._P[i], self._phi[i]
+            e.eps = e._phi[nb:]
+            e._bank = self
+        self._outer = np.empty((len(ests), n, n))
+        self._cfg = e0.cfg
+        self._nb = nb
+
+    def update(self, ests: list[MisoEstimator], x: np.ndarray, ys) -> None:
+        m = self._members
+        if len(ests) != len(m) or any(a is not b or getattr(a, "_bank", None) is not self
+                                      for a, b in zip(ests, m)):
+            self._adopt(ests)
+            m = self._members
+        if not self._fast:
+            for est, y in zip(ests, ys):
+                est.update(x[: est.n_base], y)
+            return
+        cfg, nb = self._cfg, self._nb
+        Phi, P, theta = self._phi, self._P, self._theta
+        Phi[:, :nb] = x[:nb]
+        y = np.array(ys, dtype=float)
+        Pphi = np.matmul(P, Phi[:, :, None])[:, :, 0]
+        r = np.matmul(Phi[:, None, :], Pphi[:, :, None])[:, 0, 0]
+        e = y - np.matmul(Phi[:, None, :], theta[:, :, None])[:, 0, 0]
+        if not (np.isfinite(e).all() and np.isfinite(r).all() and r.min() >= _R_SMALL):
+            for est, yi in zip(ests, ys):
+                est.update(x[: est.n_base], yi)
+            return
+        lam = cfg.lam
+        for est, ei in zip(m, e.tolist()):
+            est.last_error = ei
+            est.resid_var += (1.0 - lam) * (ei * ei - est.resid_var) if est.n_updates else ei * ei - est.resid_var
+            est.n_updates += 1
+        if cfg.forgetting == "directional":
+            theta += Pphi * (e / (1.0 + r))[:, None]
+            s = (lam - (1.0 - lam) / r) / (lam * (1.0 + r))
+            o = np.multiply(Pphi[:, :, None], Pphi[:, None, :], out=self._outer)
+            o *= s[:, None, None]
+            P -= o
+        else:  # exponential
+            den = lam + r
+            theta += Pphi * (e / den)[:, None]
+            o = np.multiply(Pphi[:, :, None], Pphi[:, None, :], out=self._outer)
+            o *= (1.0 / den)[:, None, None]
+            P -= o
+            P *= 1.0 / lam
+        if cfg.nc:
+            post = y - np.matmul(Phi[:, None, :], theta[:, :, None])[:, 0, 0]   # eq. 3.38
+            Phi[:, nb + 1:] = Phi[:, nb:-1]
+            Phi[:, nb] = np.where(np.isfinite(post), post, 0.0)
+        due = [est.n_updates % cfg.check_every == 0 for est in m]
+        if all(due):
+            w = _eigvalsh(P) if np.isfinite(P).all() else None
+            for i, est in enumerate(m):
+                est.check(w[i] if w is not None else None)
+        else:
+            for est, d in zip(m, due):
+                if d:
+                    est.check()
+                elif not math.isfinite(est.theta[0] + est.theta[-1]):
+                    est._diverged("non-finite estimate")

@@ -87,7 +87,7 @@ import numpy as np
 
 from companion.core.scale import ScaledTable, ShipScale, resolve_scaled
 from companion.core.state import ShipState
-from companion.ident.els import ElsConfig, MisoEstimator
+from companion.ident.els import ElsConfig, MisoBank, MisoEstimator
 from companion.ident.linear import (
     augmented_F,
     continuous_from_discrete,
@@ -308,6 +308,7 @@ class Identifier:
         ecfg = cfg.lateral_els()
         # regressor [states, delta, terms, 1]: the bias column last so it can be left off
         self.est = [MisoEstimator(ns + 1 + nt + int(b), ecfg) for b in self.bias_rows]
+        self._bank = MisoBank()     # the lateral estimators updated as one (same regressor)
         self.surge_names = st.surge_columns if cfg.surge == "nonlinear" else ()
         self.surge_est = MisoEstimator(len(self.surge_names), cfg.surge_els()) \
             if cfg.surge == "nonlinear" else None
@@ -496,7 +497,7 @@ class Identifier:
         x[ns + 1: ns + 1 + nt] = prev.terms
         x[ns + 1 + nt] = 1.0
         dx = [x_now[j] - prev.x[j] for j in self._out_idx]
-        if cfg.diff_steps > 1:
+        if self._lw.m > 1:
             # Integrated form over the last m steps (companion.ident.windows): the same
             # parameters as the one-step delta form, but the errors-in-variables bias of
             # differencing noisy rates shrinks about m-fold (thesis sec. V.H: noisy rates).
@@ -504,15 +505,14 @@ class Identifier:
         else:
             xr, ys = x, [d / tau for d in dx]
         if xr is not None:
-            for i, est in enumerate(self.est):
-                est.update(xr[: est.n_base], ys[i])
+            self._bank.update(self.est, xr, ys)
         srec = None
         if surge_ok and math.isfinite(prev.v_mps):
             s = np.array(surge_columns(prev.u_mps, prev.v_mps, prev.r_radps, prev.delta_sq_rad2,
                                        prev.n_abs_n_rpm2, cfg.u0_mps, L, cfg.n_ref_rpm,
                                        cfg.surge_terms))
             ka = L / cfg.u0_mps ** 2
-            if cfg.surge_diff_steps > 1:
+            if self._sw.m > 1:
                 sr, sy = self._sw.add(dt * s, dt, np.array([u - prev.u_mps]))
                 if sr is not None:
                     self.surge_est.update(sr, float(sy[0]) * ka)
