@@ -8,11 +8,23 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil  # noqa: E402
+# mavutil loads its default dialect at import: name ours, not "all" (6 MB resident), and stop
+# its unconditional import of the MAVLink 1 "all" dialect (for PyInstaller bundles; 10 MB):
+# a None in sys.modules makes that import fail, which mavutil expects and passes over.
+os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
+_V10_ALL = "pymavlink.dialects.v10.all"
+_blocked = _V10_ALL not in sys.modules
+if _blocked:
+    sys.modules[_V10_ALL] = None  # type: ignore[assignment]
+try:
+    from pymavlink import mavutil  # noqa: E402
+finally:
+    if _blocked and sys.modules.get(_V10_ALL, 0) is None:
+        del sys.modules[_V10_ALL]   # importable again by whoever really wants it
 
 mavutil.set_dialect("ardupilotmega")
 mavlink = mavutil.mavlink

@@ -33,9 +33,10 @@ the filters on the new time base (counted).
 
 The Kalman steps are filterpy 2.0.0's ``KalmanFilter.predict`` / ``update`` written out
 (``_kf_predict``, ``_kf_update``, ``_Chain._update_scalar``; tests/test_prefilter_kf.py checks
-them against filterpy bit for bit) and the chi2 gate is scipy.stats' ``chi2.ppf`` formula: importing
-filterpy pulls in scipy.stats, ~70 MB of a companion computer's memory and most of the start-up
-time, and its per-call generality cost more than the arithmetic on these 2- to 4-state filters.
+them against filterpy bit for bit) and the chi2 gate's quantile is in closed form (``_chi2_ppf``,
+within a few ulps of scipy.stats' ``chi2.ppf``): importing filterpy pulls in scipy.stats, ~70 MB
+of a companion computer's memory and most of the start-up time (scipy.special alone ~18 MB), and
+its per-call generality cost more than the arithmetic on these 2- to 4-state filters.
 """
 
 from __future__ import annotations
@@ -43,9 +44,9 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass, field
+from statistics import NormalDist
 
 import numpy as np
-from scipy.special import gammaincinv
 
 from companion.core.geo import LocalFrame
 from companion.core.health import Health, HealthConfig
@@ -386,8 +387,15 @@ class _CV2D:
 
 
 def _chi2_ppf(p: float, dof: int) -> float:
-    """scipy.stats.chi2.ppf(p, dof), by its own formula (the same number)."""
-    return float(2.0 * gammaincinv(dof / 2, p))
+    """scipy.stats.chi2.ppf(p, dof) for the gates' 1 and 2 degrees of freedom, in closed form:
+    chi2(1) is the square of a standard normal (its quantile from the stdlib's inverse normal
+    CDF), chi2(2) an exponential with mean 2. scipy.special would cost ~18 MB of resident memory
+    on a companion computer for these two numbers (tests/test_prefilter.py checks them)."""
+    if dof == 1:
+        return NormalDist().inv_cdf(0.5 * (1.0 - p)) ** 2   # the upper tail: 1 - p is exact
+    if dof == 2:
+        return -2.0 * math.log1p(-p)
+    raise ValueError(f"chi2 gate with {dof} degrees of freedom: only 1 and 2 are used")
 
 
 class _KfState:

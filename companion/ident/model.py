@@ -122,9 +122,18 @@ def _compile(s: Structure, array: bool):
     no = len(s.outputs)
     q = _lateral_rate_exprs(s)
     terms = [f"t{j} = {LATERAL_TERM_EXPR[t]}" for j, t in enumerate(s.terms)]
+    # |v|, |r|, |phi| computed once per step when several terms use them (the same values)
+    for x, name in (("abs(v)", "av"), ("abs(r)", "ar"), ("abs(f)", "af")):
+        if sum(t.count(x) for t in terms) > 1:
+            terms = [f"{name} = {x}"] + [t.replace(x, name) for t in terms]
     sn = surge_names(s.surge_terms)
     acc = " + ".join([f"s{j} * {SURGE_COLUMN_EXPR[n]}" for j, n in enumerate(sn[:-1])]
                      + [f"s{len(sn) - 1}"])
+    # constant products computed once (the same doubles), sgnsqrt inlined on floats
+    for prod, name in (("(U0 * U0)", "U0U0"), ("(U0 * n_ref)", "U0nref"), ("(n_ref * n_ref)", "nref2")):
+        acc = acc.replace(prod, name)
+    if not array:
+        acc = acc.replace("sgnsqrt(nn)", "_copysign(_sqrt(abs(nn)), nn)")
     floor = "U = _max(U_mps, 1e-3)" if array else "U = U_mps if U_mps > 1e-3 else 1e-3"
     floor1 = ("if U1_mps is not None:\n            U = _max(U1_mps, 1e-3)" if array else
               "if U1_mps is not None and U1_mps > 1e-3:\n            U = U1_mps")
@@ -174,6 +183,8 @@ def make(c, ce, sa, sce):
     return lateral, rates, surge, surge_acc
 """
     ns = {"h": s.h_s, "L": s.length_m, "U0": s.u0_mps, "u0sq": s.u0_mps ** 2,
+          "U0U0": s.u0_mps * s.u0_mps, "U0nref": s.u0_mps * s.n_ref_rpm, "nref2": s.n_ref_rpm * s.n_ref_rpm,
+          "_copysign": math.copysign, "_sqrt": math.sqrt,
           "n_ref": s.n_ref_rpm, "has_surge": s.surge == "nonlinear",
           "_max": np.maximum, "abs": np.abs if array else abs,
           "sgnsqrt": (lambda x: np.sign(x) * np.sqrt(np.abs(x))) if array else sgnsqrt}
@@ -315,8 +326,12 @@ class IdentifiedModel:
             surge=self.surge_kind, surge_terms=tuple(self.surge_terms), length_m=self.length_m,
             u0_mps=self.u0_mps, h_s=self.h_s, n_ref_rpm=self.n_ref_rpm, roll_row="trapezoid")
         object.__setattr__(self, "structure", s)
-        object.__setattr__(self, "_k", step_coefs(s, self._thetas(), self.eps,
-                                                  self._surge_theta(), self.surge_eps))
+        k = step_coefs(s, self._thetas(), self.eps, self._surge_theta(), self.surge_eps)
+        object.__setattr__(self, "_k", k)
+        # the bound step functions themselves as this model's steps (no call in between; the
+        # methods below document them)
+        object.__setattr__(self, "lateral_step", k.lateral)
+        object.__setattr__(self, "surge_step", k.surge)
 
     def _thetas(self) -> list[np.ndarray]:
         """Per-output parameter vectors in the estimators' layout (structure ``bias`` decides

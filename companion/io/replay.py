@@ -49,40 +49,37 @@ class ReplayError(ValueError):
 
 # -- tlog -------------------------------------------------------------------------------------
 def iter_tlog(path: str | Path, stats: dict | None = None) -> Iterator[Record]:
-    """Records of a tlog, streamed with pymavlink's ``mavlogfile`` (the file is never read
-    whole). NMEA lines carried as TUNNEL (companion.io.recording) come out as ``nmea``
-    records; corrupt bytes are skipped by pymavlink's resync and counted in
-    ``stats['tlog_bad']`` (the file's bytes not in a good record)."""
-    from companion.core.mav import mavutil
+    """Records of a tlog, streamed (companion.formats.tlog.TlogReader: the file is never read
+    whole) and decoded by pymavlink's MAVLink parser. NMEA lines carried as TUNNEL
+    (companion.io.recording) come out as ``nmea`` records; corrupt bytes are skipped by the
+    reader's resync and counted in ``stats['tlog_bad']`` (the file's bytes not in a good
+    record). A message carries its record's stamp and link as pymavlink's ``mavlogfile``
+    gives them (``msg._timestamp`` in s, ``msg._link``)."""
+    from companion.core.mav import make_mav
+    from companion.formats.tlog import TlogReader
 
-    mlog = mavutil.mavlogfile(str(path), robust_parsing=True)
+    mav = make_mav(255, 0)
     pending = b""
-    good = 0
-    try:
-        while True:
-            m = mlog.recv_msg()
-            if m is None:
-                break
-            typ = m.get_type()
-            if typ == "BAD_DATA":
-                continue
-            good += 8 + len(m.get_msgbuf())
-            usec = int(round(m._timestamp * 1e6))  # the record's stamp, link bits included
-            t = (usec & ~3) / 1e6
-            if typ == "TUNNEL" and m.payload_type == TUNNEL_TICK:
-                yield Record(t, "tick", None, "")
-            elif typ == "TUNNEL" and m.payload_type in (TUNNEL_NMEA, TUNNEL_NMEA_CONT):
-                pending += bytes(m.payload[:m.payload_length])
-                if m.payload_type == TUNNEL_NMEA:
-                    yield Record(t, "nmea", pending.decode("ascii", "replace"), f"nmea{m.target_component}")
-                    pending = b""
-            else:
-                yield Record(t, "mavlink", m, "mav")
-    finally:
-        size = mlog.f.tell()
-        mlog.close()
-        if stats is not None:
-            stats["tlog_bad"] = stats.get("tlog_bad", 0) + max(0, size - good)
+    with open(path, "rb") as fh:
+        reader = TlogReader(fh, mav.decode)
+        try:
+            for usec, m in reader:
+                t = (usec & ~3) / 1e6
+                m._timestamp = usec * 1.0e-6
+                m._link = usec & 3
+                typ = m.get_type()
+                if typ == "TUNNEL" and m.payload_type == TUNNEL_TICK:
+                    yield Record(t, "tick", None, "")
+                elif typ == "TUNNEL" and m.payload_type in (TUNNEL_NMEA, TUNNEL_NMEA_CONT):
+                    pending += bytes(m.payload[:m.payload_length])
+                    if m.payload_type == TUNNEL_NMEA:
+                        yield Record(t, "nmea", pending.decode("ascii", "replace"), f"nmea{m.target_component}")
+                        pending = b""
+                else:
+                    yield Record(t, "mavlink", m, "mav")
+        finally:
+            if stats is not None:
+                stats["tlog_bad"] = stats.get("tlog_bad", 0) + reader.bad_bytes
 
 
 # -- NMEA logs ----------------------------------------------------------------------------------

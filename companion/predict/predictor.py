@@ -415,26 +415,34 @@ class Predictor:
         if not state.ok("n_abs_n_rpm2") and model.needs_thrust:
             surge = _hold_surge   # eq. 2.6 without the thrust input would stop the ship
         sqrt, cos, sin = math.sqrt, math.cos, math.sin
-        for k in range(n_steps):
-            first = noise and k == 0
+        hh = 0.5 * h             # the trapezoid's h/2 (0.5 * h * x evaluates as hh * x)
+        first = noise
+        to_track = every         # steps to the next published point
+        for k1 in range(1, n_steps + 1):
             U = sqrt(u * u + v * v)
             u1 = surge(u, v, r, dsq, nabs, first)
             v1, p1, r1 = lateral(v, p, r, phi, delta, U, first, sqrt(u1 * u1 + v * v) if prime else None)
-            phi1 = phi + 0.5 * h * (p + p1)
+            first = False
+            phi1 = phi + hh * (p + p1)
             # inside the envelope (also false for nan): else the path is not published
             if not (-roll_lim <= phi1 <= roll_lim and -speed_lim <= u1 <= speed_lim
                     and -speed_lim <= v1 <= speed_lim and -r_lim <= r1 <= r_lim):
-                self.fault = _diverged_why((k + 1) * h, phi1, u1, v1, r1, roll_lim, speed_lim, r_lim)
+                self.fault = _diverged_why(k1 * h, phi1, u1, v1, r1, roll_lim, speed_lim, r_lim)
                 return None
-            cphi1 = cos(phi1) if rk else 1.0
-            rdot1 = r1 * cphi1
-            psi1 = psi + 0.5 * h * (rdot0 + rdot1)
+            if rk:
+                cphi1 = cos(phi1)
+                rdot1 = r1 * cphi1
+                vc1 = v1 * cphi1
+            else:                # cos phi taken as 1 (x * 1.0 is x)
+                rdot1, vc1 = r1, v1
+            psi1 = psi + hh * (rdot0 + rdot1)
             cpsi, spsi = cos(psi1), sin(psi1)
-            vn1 = u1 * cpsi - v1 * cphi1 * spsi + cn
-            ve1 = u1 * spsi + v1 * cphi1 * cpsi + ce
-            N += 0.5 * h * (vn0 + vn1)
-            E += 0.5 * h * (ve0 + ve1)
-            u, v, p, r, phi, psi = u1, v1, p1, r1, phi1, psi1
+            vn1 = u1 * cpsi - vc1 * spsi + cn
+            ve1 = u1 * spsi + vc1 * cpsi + ce
+            N += hh * (vn0 + vn1)
+            E += hh * (ve0 + ve1)
+            v, p, r, phi, psi = v1, p1, r1, phi1, psi1
+            u = u1
             vn0, ve0, rdot0 = vn1, ve1, rdot1
             if phi < phi_min:
                 phi_min = phi
@@ -451,8 +459,10 @@ class Predictor:
             if follow_n:
                 n_cur = n_ord + (n_cur - n_ord) * a_n
                 nabs = nabs_per * n_cur * abs(n_cur)
-            if (k + 1) % every == 0 or k + 1 == n_steps:
-                pts.append(((k + 1) * h, N, E, psi, phi))
+            to_track -= 1
+            if to_track == 0 or k1 == n_steps:
+                pts.append((k1 * h, N, E, psi, phi))
+                to_track = every
         name = model.name
         # The model runs in the sensors' frame (its bias terms absorb a roll-sensor offset);
         # publish the true roll: measured minus the identified roll bias (sec. V.E.2).
