@@ -43,8 +43,9 @@ def continuous_from_discrete(F: np.ndarray, G: np.ndarray, E: np.ndarray, tau: f
     known): log F = V diag(log mu) V^-1, phi1(A tau)^-1 = V diag(log mu / (mu - 1)) V^-1. That is
     the same matrix logarithm as scipy's logm of [[F G E], [0 1 0], [0 0 1]] for a diagonalisable
     F, at a fraction of the cost (a 4x4 eig instead of a 6x6 Schur-Pade logm, ~100x faster: the
-    snapshot runs at 1 Hz and 6 simulated hours must run fast). Falls back to logm when V is
-    ill-conditioned (nearly defective F), and to Euler when the logarithm is not real."""
+    snapshot runs at 1 Hz and 6 simulated hours must run fast). Falls back to the matrix
+    logarithm of that 6x6 (``real_logm``) when V is ill-conditioned (nearly defective F, as a
+    young model's), and to Euler when the logarithm is not real."""
     n = F.shape[0]
     try:
         mu, V = eig if eig is not None else np.linalg.eig(F)
@@ -67,19 +68,59 @@ def continuous_from_discrete(F: np.ndarray, G: np.ndarray, E: np.ndarray, tau: f
         return A.real / tau, BE[:, 0].real / tau, BE[:, 1].real / tau
     except (ValueError, np.linalg.LinAlgError):
         pass
-    from scipy.linalg import logm
     M = np.eye(n + 2)
     M[:n, :n] = F
     M[:n, n] = G
     M[:n, n + 1] = E
     try:
-        Lm = logm(M)
+        Lm = real_logm(M)
         if not np.all(np.isfinite(Lm)) or np.abs(np.imag(Lm)).max() > 1e-6 * max(1.0, np.abs(Lm).max()):
             raise ValueError("complex logarithm")
         Lm = np.real(Lm) / tau
         return Lm[:n, :n], Lm[:n, n], Lm[:n, n + 1]
     except (ValueError, np.linalg.LinAlgError):
         return (F - np.eye(n)) / tau, G / tau, E / tau
+
+
+def _sqrtm_db(A: np.ndarray) -> np.ndarray:
+    """Principal square root by the Denman-Beavers iteration (Higham 2008, eq. 6.15)."""
+    Y, Z = A, np.eye(A.shape[0])
+    for _ in range(100):
+        Y1 = 0.5 * (Y + np.linalg.inv(Z))
+        Z = 0.5 * (Z + np.linalg.inv(Y))
+        if np.abs(Y1 - Y).max() <= 1e-15 * max(1.0, float(np.abs(Y1).max())):
+            return Y1
+        Y = Y1
+    raise ValueError("no real matrix square root (the iteration does not converge)")
+
+
+def real_logm(M: np.ndarray) -> np.ndarray:
+    """Principal logarithm of a real matrix with no eigenvalue on the closed negative real
+    axis, defective or not, by inverse scaling and squaring (Higham, Functions of Matrices, 2008,
+    ch. 11): square roots until ||X - I||_1 <= 0.25, then log X = 2 atanh(Z), Z = (X - I)(X +
+    I)^-1, summed as its series (||Z|| <= 1/7), times 2^k. numpy only: scipy.linalg (logm) would
+    cost a companion computer ~37 MB of memory for this fallback. ValueError when there is no
+    real logarithm, LinAlgError for a singular M."""
+    n = M.shape[0]
+    eye = np.eye(n)
+    X = np.array(M, dtype=float)
+    k = 0
+    while np.abs(X - eye).sum(axis=0).max() > 0.25:
+        if k >= 60 or not np.all(np.isfinite(X)):
+            raise ValueError("no real matrix logarithm")
+        X = _sqrtm_db(X)
+        k += 1
+    Z = np.linalg.solve(X + eye, X - eye)    # (X + I)^-1 (X - I): they commute
+    Z2 = Z @ Z
+    term = Z
+    L = Z.copy()
+    for j in range(1, 60):
+        term = term @ Z2
+        add = term / (2 * j + 1)
+        L += add
+        if np.abs(add).max() <= 1e-18 * max(1.0, float(np.abs(L).max())):
+            break
+    return (2.0 * 2.0 ** k) * L
 
 
 def discrete_eigenvalues(F: np.ndarray, tau: float, U_mps: float, L_m: float, mu=None) -> np.ndarray:

@@ -44,8 +44,9 @@ Baselines, selectable and used as the fall-back while the model is not usable (d
 rate, today's ECDIS curved predictor). Both are closed form.
 
 The inner loop is scalar float math (no numpy); the identified model's step is the one
-definition of companion.ident.model, bound to float coefficients, so a 120 s prediction at
-h = 0.2 s takes about 2 ms (bench/bench_predict.py).
+definition of companion.ident.model, bound to float coefficients and called directly, so a 120 s
+prediction at h = 0.2 s (600 steps) takes about 1.3 ms (bench/bench_predict.py, a loaded 2-core
+machine).
 """
 
 from __future__ import annotations

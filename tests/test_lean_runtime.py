@@ -1,7 +1,9 @@
-"""The tlog reader (companion.formats.tlog.TlogReader, companion.io.replay.iter_tlog) against
-pymavlink's own mavlogfile: the same messages, stamps and links on MAVLink 1, MAVLink 2 and
-signed packets; corrupt bytes and a cut-off tail skipped and counted; the pymavlink imports the
-companion avoids (docs/protocols.md sec. 3)."""
+"""What keeps the companion lean (bench/budget.py), each against an independent reference: the
+tlog reader (companion.formats.tlog.TlogReader, companion.io.replay.iter_tlog) against
+pymavlink's own mavlogfile (the same messages, stamps and links on MAVLink 1, MAVLink 2 and
+signed packets; corrupt bytes and a cut-off tail skipped and counted); the imports a run leaves
+out (pymavlink's "all" dialects, scipy); the pre-filter's chi2 gates and the snapshot's matrix
+logarithm against scipy (docs/protocols.md sec. 3, docs/design.md sec. 5)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,9 @@ import io
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
+import pytest
 
 from companion.core.mav import make_mav, mavlink, mavutil, setup_signing
 from companion.formats.tlog import TlogReader, TlogWriter
@@ -106,3 +111,30 @@ def test_chi2_gate_quantiles_are_scipys():
     for p in (0.5, 0.9, 0.99, 0.999, 0.9999, 0.99999, 0.999999):
         for dof in (1, 2):
             assert abs(_chi2_ppf(p, dof) / chi2.ppf(p, dof) - 1.0) < 1e-13, (p, dof)
+
+
+def test_real_logm_is_scipys_logm_defective_or_not():
+    """The snapshot's fallback matrix logarithm (numpy only) against scipy.linalg.logm: nearly
+    identity, large, rotating and defective (a young model's Jordan block) matrices; no real
+    logarithm (a negative real eigenvalue) raises."""
+    from scipy.linalg import logm
+
+    from companion.ident.linear import continuous_from_discrete, real_logm
+
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        n = int(rng.integers(2, 7))
+        rot = np.eye(n)
+        th = rng.uniform(0.0, 3.0)
+        rot[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
+        a = rng.normal(size=(n, n))
+        for m in (np.eye(n) + 0.01 * rng.normal(size=(n, n)), a @ a.T + 0.1 * np.eye(n), 1.1 * rot,
+                  np.eye(n) + np.diag(0.01 * rng.normal(size=n - 1), 1)):
+            want = np.real(logm(m))
+            np.testing.assert_allclose(real_logm(m), want, rtol=0, atol=1e-12 * max(1.0, np.abs(want).max()))
+    with pytest.raises(ValueError):
+        real_logm(np.diag([-1.0, 2.0]))
+    F = np.array([[1.0, 0.008], [0.0, 1.0]])          # defective: eig cannot, the logarithm can
+    A, B, _ = continuous_from_discrete(F, np.array([0.0, 0.004]), np.zeros(2), 0.008)
+    np.testing.assert_allclose(A, [[0.0, 1.0], [0.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(B, [-0.002, 0.5], atol=1e-12)   # (I - A tau / 2) G / tau, A tau nilpotent
