@@ -1,23 +1,29 @@
-"""Does the corridor mean what it says? Coverage of the 50 / 90 / 95 % corridors at 30 / 60 /
-120 s against the simulator's held-order truth (docs/outputs.md "Corridor").
+"""Does the corridor mean what it says? Coverage of the 50 / 90 / 95 % corridors at 1.2 / 2.4 /
+4.8 L/U0 (30 / 60 / 120 s on the containership) against the simulator's held-order truth
+(docs/outputs.md "Corridor"), and the trial manoeuvres against the true ship given the same
+orders.
 
 Every scenario of the accuracy suite (bench/accuracy.py: nonlinear containership, 20 deg
-rudder) and, for the fleet, the containership Froude-scaled 1:50 and the KVLCC2: the companion's
-identifier, current estimator, predictor and corridor stage (companion.predict.trust) fed
-perfect-sensor states at 5 Hz, publishing at 1 Hz as the pipeline does; every ``--every`` s the
-true ship is forked with the present orders held for the horizon and the published path's
-points at 30 / 60 / 120 s are tested against the ellipse of their half-widths. For the 50 and 90
+rudder) and, for the fleet, the containership Froude-scaled 1:50, the KVLCC2 and the Otter
+(zig-zag 20/20 and the seeded random helm, times in L/U0): the companion's identifier, current
+estimator, predictor and corridor stage (companion.predict.trust) fed perfect-sensor states at
+5 Hz, publishing at 1 Hz as the pipeline does, horizon 4.8 L/U0; every ``--every-lu`` L/U0 the
+true ship is forked with the present orders held and the published path's points at 1/4, 1/2
+and all of the horizon are tested against the ellipse of their half-widths. For the 50 and 90
 % rows the same ensemble spread is calibrated at that probability (what ``[corridor]
 probability`` would publish). Split at 10 L/U0 after the start (the young model) and after.
 An unbounded corridor (a young model's diverging draws) counts as covering and is counted.
+After 10 L/U0, every L/U0, the five rudder trials (hard over and half each way, midships) are
+run and their end points compared with forks given the same rudder order.
 
-    .venv/bin/python bench/calibration.py [--only thesis zigzag20] [--jobs 2] [--every 4]
+    .venv/bin/python bench/calibration.py [--only thesis zigzag20] [--jobs 2] [--every-lu 0.24]
     .venv/bin/python bench/calibration.py --timing     # ms per corridor, per 8 trial paths
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -32,23 +38,33 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from accuracy import SCENARIOS  # noqa: E402
 from companion.core.scale import ShipScale  # noqa: E402
+from companion.core.units import DEG  # noqa: E402
 from companion.filter.current import CurrentEstimator  # noqa: E402
 from companion.formats.truth import to_ship_state  # noqa: E402
 from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
 from companion.predict.corridor import CorridorConfig, ellipse_k  # noqa: E402
 from companion.predict.predictor import PredictConfig, Predictor  # noqa: E402
 from companion.predict.trust import TrustStage  # noqa: E402
-from sim_bridge.sim.manoeuvres import ZigZag  # noqa: E402
+from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
 from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
 
 PROBS = (0.5, 0.9, 0.95)
-HORIZONS = (30.0, 60.0, 120.0)
+HORIZON_LU = 4.8                     # 120 s on the containership (L/U0 = 25 s)
+FRACTIONS = (0.25, 0.5, 1.0)         # 30 / 60 / 120 s on the containership
 YOUNG_LU = 10.0
+TRIAL_EVERY_LU = 1.0                 # rudder trials scored this often after YOUNG_LU
+RUDDER_TRIALS = ("port hard over", "stbd hard over", "port half", "stbd half", "midships")
 
-# fleet: (ship, scale, scenario factory, rudder limit deg)
+# fleet: (ship, Froude scale, scenario name in L/U0 (sim_bridge.sim.manoeuvres), rudder limit
+# deg or None = the ship's own, run length in L/U0: the small craft's 5 Hz states are fewer per
+# L/U0, so their identification needs more L/U0)
 FLEET = {
-    "container_1:50_zigzag20": ("containership", 1 / 50, lambda: ZigZag(20.0, 20.0), 20.0),
-    "kvlcc2_zigzag20": ("kvlcc2", 1.0, lambda: ZigZag(20.0, 20.0), 20.0),
+    "container_1:50_zigzag20": ("containership", 1 / 50, "zigzag20", 20.0, 60.0),
+    "container_1:50_random_helm": ("containership", 1 / 50, "random_helm", 20.0, 60.0),
+    "kvlcc2_zigzag20": ("kvlcc2", 1.0, "zigzag20", None, 24.0),
+    "kvlcc2_random_helm": ("kvlcc2", 1.0, "random_helm", None, 30.0),
+    "otter_zigzag20": ("otter", 1.0, "zigzag20", None, 60.0),
+    "otter_random_helm": ("otter", 1.0, "random_helm", None, 60.0),
 }
 
 
@@ -56,28 +72,39 @@ def _sim(name: str) -> tuple[Simulator, float]:
     if name in SCENARIOS:
         make, over, _ = SCENARIOS[name]
         return Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20.0, step_s=0.1, seed=1, **over), make()), 20.0
-    ship, scale, make, lim = FLEET[name]
-    return Simulator(SimConfig(ship=ship, scale=scale, rudder_limit_deg=lim, seed=1), make()), lim
+    ship, scale, scen, lim, _ = FLEET[name]
+    T = Simulator(SimConfig(ship=ship, scale=scale, seed=1), None).ship.time_s
+    sim = Simulator(SimConfig(ship=ship, scale=scale, rudder_limit_deg=lim, seed=1), get_scenario(scen, T))
+    return sim, float(sim.cfg.rudder_limit_deg)
 
 
-def run(name: str, every_s: float, duration_lu: float) -> dict:
+def run(name: str, every_lu: float, duration_lu: float) -> dict:
+    """One scenario: states at 5 Hz, publication at 1 Hz (the pipeline's rates), a held-order
+    fork every ``every_lu`` L/U0 scored at the FRACTIONS of the 4.8 L/U0 horizon, and after
+    YOUNG_LU the rudder trials every TRIAL_EVERY_LU against forks given the same orders."""
+    from companion.predict.trial import standard_trials
     sim, lim = _sim(name)
-    spec = sim.cfg.spec() if hasattr(sim.cfg, "spec") else None
-    L = spec.length_m if spec is not None else 175.0
-    U0 = spec.u0_mps if spec is not None else 7.0
+    if name in FLEET:
+        duration_lu = FLEET[name][4]
+    spec = sim.ship
+    L, U0 = spec.length_m, spec.u0_mps
     LU = L / U0
+    H = HORIZON_LU * LU
     h = sim.h
     ident = Identifier(IdentConfig(length_m=L, u0_mps=U0))
     cur = CurrentEstimator(scale=ShipScale(L, U0))
-    pcfg = PredictConfig(rudder_limit_deg=lim)
+    pcfg = PredictConfig(rudder_limit_deg=lim, horizon_s=H, track_every_s=H / 60.0, length_m=L, u0_mps=U0)
     pred = Predictor(pcfg)
     stage = TrustStage(CorridorConfig(), pcfg, L)
     cor = stage.corridor
-    recs = []
+    reqs = [r for r in standard_trials(lim) if r.label in RUDDER_TRIALS]
+    recs, trials = [], []
     n_steps = int(round(duration_lu * LU / h))
     st_every = max(1, int(round(0.2 / h)))
     pub_every = max(1, int(round(1.0 / h)))
-    fork_every = max(1, int(round(every_s / h)))
+    fork_every = max(pub_every, int(round(every_lu * LU / h / pub_every)) * pub_every)
+    trial_every = max(pub_every, int(round(TRIAL_EVERY_LU * LU / h / pub_every)) * pub_every)
+    h_steps = int(round(H / h))
     t_cost = []
     for k in range(n_steps + 1):
         tr = sim.truth
@@ -94,71 +121,113 @@ def run(name: str, every_s: float, duration_lu: float) -> dict:
                 if p.cross_hw_m:
                     t_cost.append(time.perf_counter() - t0)
                 if k % fork_every == 0 and p.cross_hw_m and cor.last is not None:
-                    n, e, _, _ = sim.fork().advance_held(int(round(120.0 / h)))
-                    offs = [q[0] for q in p.path]
+                    n, e, _, _ = sim.fork().advance_held(h_steps)
+                    offs = np.array([q[0] for q in p.path])
                     raw_a, raw_c = cor.last.along_std_raw_m, cor.last.cross_std_raw_m
                     rec = {"t_lu": tr.t_s / LU, "hw120": (p.along_hw_m[-1] / L, p.cross_hw_m[-1] / L)}
-                    for hz in HORIZONS:
-                        i = offs.index(hz)
-                        j = int(round(hz / h))
+                    for fr in FRACTIONS:
+                        i = int(np.argmin(np.abs(offs - fr * H)))
+                        j = min(len(n) - 1, int(round(offs[i] / h)))
                         dn = n[j] - tr.north_m - p.ne_m[i][0]
                         de = e[j] - tr.east_m - p.ne_m[i][1]
-                        a0, a1 = p.ne_m[i - 1], p.ne_m[min(i + 1, len(p.ne_m) - 1)]
-                        cr = math.atan2(a1[1] - a0[1], a1[0] - a0[0])
-                        al = dn * math.cos(cr) + de * math.sin(cr)
-                        cx = -dn * math.sin(cr) + de * math.cos(cr)
+                        al, cx = _along_cross(p, i, dn, de)
                         for pr in PROBS:
-                            f = float(cor.calib.factor_at(np.array([hz]), pr)[0])
+                            f = float(cor.calib.factor_at(np.array([offs[i]]), pr)[0])
                             ka = ellipse_k(pr) * f * raw_a[i]
                             kc = ellipse_k(pr) * f * raw_c[i]
                             unb = not (math.isfinite(ka) and math.isfinite(kc))
-                            rec[(pr, hz)] = True if unb else (al / ka) ** 2 + (cx / kc) ** 2 <= 1.0
-                            rec[("unb", hz)] = unb
-                        rec[("err", hz)] = math.hypot(dn, de) / L
+                            rec[(pr, fr)] = True if unb else bool((al / ka) ** 2 + (cx / kc) ** 2 <= 1.0)
+                            rec[("unb", fr)] = bool(unb)
+                        rec[("err", fr)] = math.hypot(dn, de) / L
                     recs.append(rec)
+                if k % trial_every == 0 and tr.t_s >= YOUNG_LU * LU and p.model_usable:
+                    t0 = time.perf_counter()
+                    tps = stage.trials(s, m, ident, ce, pred, reqs)
+                    dt = time.perf_counter() - t0
+                    by = {r.label: r for r in reqs}
+                    for tp in tps:
+                        _, rud, _ = by[tp.trial].steps[0]
+                        f = sim.fork()
+                        f.set_helm(rud * DEG)
+                        n, e, _, _ = f.advance_held(h_steps)
+                        dn = n[-1] - tr.north_m - tp.ne_m[-1][0]
+                        de = e[-1] - tr.east_m - tp.ne_m[-1][1]
+                        al, cx = _along_cross(tp, len(tp.path) - 1, dn, de)
+                        inside = (al / tp.along_hw_m[-1]) ** 2 + (cx / tp.cross_hw_m[-1]) ** 2 <= 1.0 \
+                            if tp.along_hw_m and math.isfinite(tp.along_hw_m[-1]) else True
+                        trials.append({"err": math.hypot(dn, de) / L, "inside": bool(inside),
+                                       "ms": 1e3 * dt / max(1, len(tps))})
         sim.step()
-    return {"name": name, "recs": recs, "ms": 1e3 * float(np.median(t_cost)) if t_cost else math.nan,
+    return {"name": name, "recs": recs, "trials": trials,
+            "ms": 1e3 * float(np.median(t_cost)) if t_cost else math.nan,
             "hindcasts": cor.n_hindcasts, "L": L, "LU": LU}
+
+
+def _along_cross(p, i: int, dn: float, de: float) -> tuple[float, float]:
+    """(dn, de) in the axes of the predicted course at path point i."""
+    a0, a1 = p.ne_m[max(i - 1, 0)], p.ne_m[min(i + 1, len(p.ne_m) - 1)]
+    cr = math.atan2(a1[1] - a0[1], a1[0] - a0[0])
+    return dn * math.cos(cr) + de * math.sin(cr), -dn * math.sin(cr) + de * math.cos(cr)
+
+
+def ship_of(name: str) -> str:
+    return FLEET[name][0] + ("" if FLEET[name][1] == 1.0 else f" 1:{round(1 / FLEET[name][1])}") \
+        if name in FLEET else "containership"
 
 
 def table(results) -> str:
     lines = []
-    hdr = (f"{'scenario':26s} {'phase':6s} {'n':>4s} | " + " ".join(f"{int(p * 100):>2d}%@{int(h):<3d}"
-                                                            for p in PROBS for h in HORIZONS)
-           + f" | {'hw120 med/L':>11s} {'err120/L':>8s} {'unb':>4s}")
+    hdr = (f"{'scenario':26s} {'phase':6s} {'n':>4s} | " + " ".join(f"{int(p * 100):>2d}%@{fr:<4g}"
+                                                            for p in PROBS for fr in FRACTIONS)
+           + f" | {'hw@H med/L':>10s} {'err@H/L':>7s} {'unb':>4s}")
+    lines.append("horizon H = 4.8 L/U0 (120 s containership); columns: coverage at 0.25 / 0.5 / 1 H")
     lines.append(hdr)
     lines.append("-" * len(hdr))
-    pools = {"young": [], "after": []}
+    pools: dict = {}
     for r in results:
         for phase, sel in (("young", lambda x: x["t_lu"] < YOUNG_LU), ("after", lambda x: x["t_lu"] >= YOUNG_LU)):
             rs = [x for x in r["recs"] if sel(x)]
-            pools[phase] += rs
-            if rs:
-                lines.append(_row(r["name"], phase, rs))
+            pools.setdefault((ship_of(r["name"]), phase), []).extend(rs)
+            pools.setdefault(("ALL", phase), []).extend(rs)
+            lines.append(_row(r["name"], phase, rs))
     lines.append("-" * len(hdr))
-    for phase, rs in pools.items():
-        if rs:
-            lines.append(_row("ALL", phase, rs))
-    a = pools["after"]
-    y = pools["young"]
+    for (ship, phase), rs in pools.items():
+        lines.append(_row(ship, phase, rs))
+    lines.append("-" * len(hdr))
+    a, y = pools.get(("ALL", "after"), []), pools.get(("ALL", "young"), [])
     if a:
-        c95 = np.mean([x[(0.95, 120.0)] for x in a])
-        c95y = np.mean([x[(0.95, 120.0)] for x in y]) if y else math.nan
-        hw = np.median([max(x["hw120"]) for x in a if math.isfinite(max(x["hw120"]))])
-        lines.append(f"goals: 95 % at 120 s after warm-up {c95:.2f} (0.90-0.98), first {YOUNG_LU:.0f} L/U0 "
-                     f"{c95y:.2f} (>= 0.85); median larger half-width at 120 s {hw:.3f} L (<= 0.1)")
+        c95 = " / ".join(f"{np.mean([x[(0.95, fr)] for x in a]):.2f}" for fr in FRACTIONS)
+        c95y = " / ".join(f"{np.mean([x[(0.95, fr)] for x in y]):.2f}" for fr in FRACTIONS) if y else "-"
+        hw = [max(x["hw120"]) for x in a if math.isfinite(max(x["hw120"]))]
+        lines.append(f"goals: 95 % at 0.25/0.5/1 H after warm-up {c95} (0.90-0.98), first {YOUNG_LU:.0f} L/U0 "
+                     f"{c95y} (>= 0.85); median larger half-width at H {np.median(hw) if hw else math.nan:.3f} L "
+                     "(<= 0.1)")
+    tri: dict = {}
+    for r in results:
+        tri.setdefault(ship_of(r["name"]), []).extend(r["trials"])
+    for ship, ts in tri.items():
+        if ts:
+            lines.append(f"trials {ship:24s}: {len(ts):4d} rudder trial paths after {YOUNG_LU:.0f} L/U0, end-point "
+                         f"error median {np.median([t['err'] for t in ts]):.3f} L (goal <= 0.1), "
+                         f"inside corridor {np.mean([t['inside'] for t in ts]):.2f}, "
+                         f"{np.median([t['ms'] for t in ts]):.1f} ms per trial path")
+        else:
+            lines.append(f"trials {ship:24s}: none (no usable model after {YOUNG_LU:.0f} L/U0)")
     ms = [r["ms"] for r in results if math.isfinite(r["ms"])]
-    lines.append(f"corridor cost per prediction (this machine, median over runs): {np.median(ms):.1f} ms")
+    lines.append(f"corridor cost per prediction (this machine, median over runs): "
+                 f"{np.median(ms) if ms else math.nan:.1f} ms")
     return "\n".join(lines)
 
 
 def _row(name, phase, rs) -> str:
-    cov = " ".join(f"{np.mean([x[(p, h)] for x in rs]):6.2f}" for p in PROBS for h in HORIZONS)
+    if not rs:
+        return f"{name:26s} {phase:6s} {0:4d} | no corridor published (no usable model)"
+    cov = " ".join(f"{np.mean([x[(p, fr)] for x in rs]):7.2f}" for p in PROBS for fr in FRACTIONS)
     hw = [max(x["hw120"]) for x in rs]
     fin = [v for v in hw if math.isfinite(v)]
-    unb = np.mean([x[("unb", 120.0)] for x in rs])
-    return (f"{name:26s} {phase:6s} {len(rs):4d} | {cov} | {np.median(fin) if fin else math.nan:11.3f} "
-            f"{np.median([x[('err', 120.0)] for x in rs]):8.3f} {unb:4.2f}")
+    unb = np.mean([x[("unb", 1.0)] for x in rs])
+    return (f"{name:26s} {phase:6s} {len(rs):4d} | {cov} | {np.median(fin) if fin else math.nan:10.3f} "
+            f"{np.median([x[('err', 1.0)] for x in rs]):7.3f} {unb:4.2f}")
 
 
 def timing_ms(n: int = 30, clock_fn=time.perf_counter) -> tuple[bool, float, float, float]:
@@ -188,7 +257,7 @@ def timing_ms(n: int = 30, clock_fn=time.perf_counter) -> tuple[bool, float, flo
         for _ in range(n):
             fn()
         return (clock_fn() - t) / n * 1e3
-    c = clock(lambda: stage.corridor.run(s, m, ident, None, [OrderSchedule.held()], rate))
+    c = clock(lambda: stage.corridor.run(s, m, ident, None, [OrderSchedule.held()], rate, spread_only=True))
     t8 = clock(lambda: stage.trials(s, m, ident, None, pred, reqs))
     p0 = clock(lambda: pred.predict(s, m, None))
     return m.usable, p0, c, t8
@@ -204,8 +273,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", help="scenario names (default: the suite and the fleet)")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--every", type=float, default=4.0, help="held-order fork every S s (default 4)")
-    ap.add_argument("--duration-lu", type=float, default=24.0, help="run length in L/U0 (default 24: 600 s)")
+    ap.add_argument("--every-lu", type=float, default=0.16,
+                    help="held-order fork every this many L/U0 (default 0.16: 4 s on the containership)")
+    ap.add_argument("--duration-lu", type=float, default=24.0,
+                    help="run length of the containership suite in L/U0 (default 24: 600 s; the fleet's: FLEET)")
+    ap.add_argument("--json", help="also write the per-scenario records here (before/after comparisons)")
     ap.add_argument("--timing", action="store_true", help="only the cost of a corridor and of 8 trial paths")
     a = ap.parse_args(argv)
     if a.timing:
@@ -214,9 +286,12 @@ def main(argv=None) -> int:
     names = a.only or (list(SCENARIOS) + list(FLEET))
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
-        results = list(ex.map(run, names, [a.every] * len(names), [a.duration_lu] * len(names)))
+        results = list(ex.map(run, names, [a.every_lu] * len(names), [a.duration_lu] * len(names)))
     print(table(results))
-    print(f"wall {time.perf_counter() - t0:.0f} s; perfect sensors; forks every {a.every:g} s")
+    print(f"wall {time.perf_counter() - t0:.0f} s; perfect sensors; forks every {a.every_lu:g} L/U0")
+    if a.json:
+        Path(a.json).write_text(json.dumps([{**r, "recs": [{str(k): v for k, v in x.items()} for x in r["recs"]]}
+                                            for r in results]))
     return 0
 
 

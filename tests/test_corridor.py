@@ -119,3 +119,25 @@ def test_zigzag_max_roll_interval_contains_the_truth_or_is_not_published(tmp_pat
             assert lo - 0.05 <= true <= hi + 0.05, (t, key, lo, hi, true)
     print(f"{n_model} model predictions, {n_pub} max-roll intervals published and checked")
     assert n_model > 50 and n_pub >= 10
+
+
+def test_spread_only_scheme_matches_a_fine_step_reference():
+    """The held-order corridor's cheaper two-step Adams-Bashforth spread (one rate evaluation
+    per step) against Heun's method at a tenth of the step: the same 1-sigma widths within 3 %;
+    a step beyond its stability region falls back to Heun."""
+    from companion.predict.corridor import OrderSchedule, ab2_ok, input_track, integrate, spread
+    idf = identified()
+    inst = idf.instants[-2]
+    cor = idf.stage.corridor
+    ep = cor.params(idf.ident, inst.model)
+    t = cor.nodes(inst.model)
+    fine = np.linspace(0.0, t[-1], 10 * (len(t) - 1) + 1)
+    st = cor.start(inst.state, inst.current, ep.n_members)
+    rate = idf.predictor.rudder_rate.rate_radps
+    sched = [OrderSchedule(((0.0, 20.0 * math.pi / 180.0, math.nan),))]    # a hard-over turn
+    ref = spread(integrate(ep, st, input_track(inst.state, sched, fine, cor.pcfg, rate), fine))
+    assert ab2_ok(ep, t[1] - t[0]) and cor._scheme(ep, t) == "ab2"
+    sp = spread(integrate(ep, st, input_track(inst.state, sched, t, cor.pcfg, rate), t, scheme="ab2"))
+    for a, b in ((sp.along_std_m, ref.along_std_m[:, ::10]), (sp.cross_std_m, ref.cross_std_m[:, ::10])):
+        assert np.all(np.abs(a[0, 5:] - b[0, 5:]) <= 0.03 * b[0, 5:] + 0.05)
+    assert not ab2_ok(ep, 100.0 * (t[1] - t[0]))

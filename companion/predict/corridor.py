@@ -12,8 +12,10 @@ An ensemble of the identified model, integrated as one numpy array with a leadin
   pre-filter's noise figures and the current estimate's;
 - **integration**: the same prime-I rate model as the predictor (x' += tau (A' x' + B' delta +
   N' t(x') + e0'), tau = h U / L, surge eq. 2.6, kinematics with cos phi) at a coarser step
-  (``step_LU`` in L/U0) with Heun's method, the rudder moving toward the order at the observed
-  slew rate as in the predictor.
+  (``step_LU`` in L/U0) with Heun's method where the members' paths are published (trials,
+  advice) and the two-step Adams-Bashforth method (half the rate evaluations) where only their
+  spread is (the held-order corridor, hindcasts), the rudder moving toward the order at the
+  observed slew rate as in the predictor.
 
 The corridor is the ensemble's spread about its own nominal member (mean parameters, mean
 state), put around the published path: per point the along- and cross-track standard
@@ -316,30 +318,46 @@ def _surge_terms(a: np.ndarray, inputs: InputTrack, ep: EnsembleParams):
     return cu, cuu, cvr, crr, cvv, c, gu
 
 
+# prime-I state rows of the integration array: the first four are also the regressor's first
+# four rows (one copy per step), phi and psi adjacent (one cosine for both)
+_V, _P, _R, _PHI, _PSI, _U, _N, _E = range(8)
+
+
 def integrate(ep: EnsembleParams, start: EnsembleStart, inputs: InputTrack, t_nodes: np.ndarray,
-              roll_kinematics: bool = True) -> EnsembleRun:
-    """Heun's method on the prime-I rate model for every (path, member) at once: one array
-    of shape (8, T x Mp) holds u, v', p', r', phi, psi, north, east."""
+              roll_kinematics: bool = True, scheme: str = "heun") -> EnsembleRun:
+    """Every (path, member) at once: one array of shape (8, T x Mp) holds v', p', r', phi, psi,
+    u, north, east, and a rate evaluation is a few dozen numpy calls whatever the number of
+    paths and members (the lateral rates and the surge acceleration are one contraction of
+    one regressor with the members' coefficients). ``scheme`` "heun" (Heun's method, the
+    paths themselves are published: trials, advice) or "ab2" (two-step Adams-Bashforth, one
+    rate evaluation per step instead of two, for the spread alone: ``ab2_ok`` says when it is
+    stable at this step)."""
     from companion.ident.identify import LATERAL_TERMS
-    fns = tuple(LATERAL_TERMS[t] for t in ep.terms)
     L, U0 = ep.length_m, ep.u0_mps
     T = inputs.delta_rad.shape[0]
     Mp = ep.n_members
     B = T * Mp
     K1 = len(t_nodes)
-    th = np.broadcast_to(ep.theta[None], (T,) + ep.theta.shape).reshape(B, 3, -1)
-    nz = th.shape[2]
-    Zr = np.empty((B, nz))
-    Zr[:, nz - 1] = 1.0
-    delta = np.repeat(inputs.delta_rad, Mp, axis=0).T.copy()            # (K, B)
+    nt = len(ep.terms)
+    fns = tuple(LATERAL_TERMS[t] for t in ep.terms)
     surge_on = ep.surge is not None and inputs.thrust_known
+    # regressor rows: [v', p', r', phi, delta, terms..., 1] then, with surge, the dimensional
+    # [u, |u|u, v r, r^2, v^2, u g(k), c(k)] (``_surge_terms``)
+    nl = 6 + nt
+    nz = nl + (7 if surge_on else 0)
+    Z = np.zeros((nz, B))
+    Z[nl - 1] = 1.0
+    coef = np.zeros((B, 4, nz))                   # outputs v', p', r' (times U/L), u' (as is)
+    coef[:, 0:3, :nl] = np.broadcast_to(ep.theta[None], (T,) + ep.theta.shape).reshape(B, 3, nl)
+    delta = np.repeat(inputs.delta_rad, Mp, axis=0).T.copy()            # (K, B)
     if surge_on:
         cu, cuu, cvr, crr, cvv, c, gu = _surge_terms(ep.surge, inputs, ep)
-        tile = lambda x: np.tile(x, T)                                    # noqa: E731
-        cu, cuu, cvr, crr, cvv = map(tile, (cu, cuu, cvr, crr, cvv))
+        k_u = U0 * U0 / L
+        one = np.ones_like(cu)
+        for j, x in enumerate((cu, cuu, cvr, crr, cvv, one, one)):
+            coef[:, 3, nl + j] = k_u * np.tile(x, T)
         c = np.broadcast_to(c, (T, Mp, K1)).reshape(B, K1).T.copy()
         gu = np.broadcast_to(gu, (T, Mp, K1)).reshape(B, K1).T.copy()
-        k_u = U0 * U0 / L
     has_p = "p" in ep.outputs
 
     def bc(x):
@@ -348,73 +366,125 @@ def integrate(ep: EnsembleParams, start: EnsembleStart, inputs: InputTrack, t_no
     Y = np.zeros((8, B))
     u0, v0 = bc(start.u), bc(start.v)
     U = np.maximum(np.sqrt(u0 * u0 + v0 * v0), 1e-3)
-    Y[0] = u0
-    Y[1] = v0 / U
-    Y[2] = bc(start.p) * L / U if has_p else 0.0
-    Y[3] = bc(start.r) * L / U
-    Y[4] = bc(start.phi)
-    Y[5] = bc(start.psi)
+    Y[_U] = u0
+    Y[_V] = v0 / U
+    Y[_P] = bc(start.p) * L / U if has_p else 0.0
+    Y[_R] = bc(start.r) * L / U
+    Y[_PHI] = bc(start.phi)
+    Y[_PSI] = bc(start.psi)
     cn, ce = bc(start.cn), bc(start.ce)
-    F = np.empty((8, B))
-
+    cos2 = np.empty((2, B))                        # (cos phi, cos psi)
     U_min = 0.1 * U0   # prime-I rates are not identified near U = 0: evaluated at 0.1 U0 there
 
     def deriv(Y, k, F):
-        u, vp, pp, rp, phi, psi = Y[0], Y[1], Y[2], Y[3], Y[4], Y[5]
+        u, vp, pp, rp, phi = Y[_U], Y[_V], Y[_P], Y[_R], Y[_PHI]
         U = np.maximum(np.abs(u) / np.sqrt(np.maximum(1.0 - vp * vp, 0.1)), U_min)
-        Zr[:, 0] = vp
-        Zr[:, 1] = pp
-        Zr[:, 2] = rp
-        Zr[:, 3] = phi
-        Zr[:, 4] = delta[k]
+        Z[0:4] = Y[0:4]
+        Z[4] = delta[k]
         if fns:
             kk = (U0 * U0) / (U * U)
             for j, f in enumerate(fns):
-                Zr[:, 5 + j] = f(vp, pp, rp, phi, kk)
+                Z[5 + j] = f(vp, pp, rp, phi, kk)
         g = U / L
-        F[1:4] = np.einsum("bz,boz->ob", Zr, th) * g
         v = vp * U
         r = rp * g
         if surge_on:
-            F[0] = k_u * (u * (cu + gu[k]) + cuu * np.abs(u) * u + cvr * v * r + crr * r * r
-                          + cvv * v * v + c[k])
-        else:
-            F[0] = 0.0
-        F[4] = pp * g
+            Z[nl] = u
+            Z[nl + 1] = np.abs(u) * u
+            Z[nl + 2] = v * r
+            Z[nl + 3] = r * r
+            Z[nl + 4] = v * v
+            Z[nl + 5] = u * gu[k]
+            Z[nl + 6] = c[k]
+        D = np.matmul(coef, Z.T[:, :, None])[:, :, 0]                  # (B, 4)
+        np.multiply(D[:, 0:3].T, g, out=F[0:3])
+        F[_U] = D[:, 3]
+        F[_PHI] = pp * g
+        np.cos(Y[_PHI:_PSI + 1], out=cos2)
+        cs, sn = cos2[1], np.sin(Y[_PSI])
         if roll_kinematics:
-            cphi = np.cos(phi)
-            F[5] = r * cphi
-            vc = v * cphi
+            F[_PSI] = r * cos2[0]
+            vc = v * cos2[0]
         else:
-            F[5] = r
+            F[_PSI] = r
             vc = v
-        cs, sn = np.cos(psi), np.sin(psi)
-        F[6] = u * cs - vc * sn + cn
-        F[7] = u * sn + vc * cs + ce
+        F[_N] = u * cs - vc * sn + cn
+        F[_E] = u * sn + vc * cs + ce
         return F
 
     # a ship going ahead with no astern thrust cannot gather sternway: u stays >= 0 (the surge
     # model, identified ahead, would extrapolate through zero after "stop engine")
-    ahead = bool(np.all(Y[0] >= 0.0) and np.all(inputs.n_abs_n_rpm2 >= 0.0))
-    out = np.empty((K1, 6, B))        # north, east, psi, phi, vn, ve
-    F0 = deriv(Y, 0, F).copy()
+    ahead = bool(np.all(Y[_U] >= 0.0) and np.all(inputs.n_abs_n_rpm2 >= 0.0))
+    Ys = np.empty((K1, 8, B))
+    Vs = np.empty((K1, 2, B))                     # ground velocity (vn, ve) at the nodes
+    F0 = np.empty((8, B))
     F1 = np.empty((8, B))
+    Yh = np.empty((8, B))
+    if scheme == "ab2":
+        Fp = np.empty((8, B))
+        with np.errstate(all="ignore"):
+            deriv(Y, 0, F0)
+            for k in range(K1):
+                Ys[k] = Y
+                Vs[k] = F0[_N:_E + 1]
+                if k + 1 == K1:
+                    break
+                h = float(t_nodes[k + 1] - t_nodes[k])
+                if k == 0:
+                    np.multiply(F0, h, out=Yh)
+                    Yh += Y
+                    deriv(Yh, k + 1, F1)
+                    F1 += F0
+                    F1 *= 0.5 * h
+                else:
+                    np.multiply(F0, 1.5 * h, out=F1)
+                    Fp *= 0.5 * h
+                    F1 -= Fp
+                Y += F1
+                if ahead:
+                    np.maximum(Y[_U], 0.0, out=Y[_U])
+                F0, Fp = Fp, F0
+                deriv(Y, k + 1, F0)
+        res = Ys[:, [_N, _E, _PSI, _PHI]].transpose(1, 2, 0).reshape(4, T, Mp, K1)
+        vel = Vs.transpose(1, 2, 0).reshape(2, T, Mp, K1)
+        return EnsembleRun(t_nodes, res[0], res[1], res[2], res[3], vel[0], vel[1])
     with np.errstate(all="ignore"):
+        deriv(Y, 0, F0)
         for k in range(K1):
-            out[k, 0:2] = Y[6:8]
-            out[k, 2] = Y[5]
-            out[k, 3] = Y[4]
-            out[k, 4:6] = F0[6:8]
+            Ys[k] = Y
+            Vs[k] = F0[_N:_E + 1]
             if k + 1 == K1:
                 break
             h = float(t_nodes[k + 1] - t_nodes[k])
-            deriv(Y + h * F0, k + 1, F1)
-            Y += (0.5 * h) * (F0 + F1)
+            np.multiply(F0, h, out=Yh)
+            Yh += Y
+            deriv(Yh, k + 1, F1)
+            F1 += F0
+            F1 *= 0.5 * h
+            Y += F1
             if ahead:
-                np.maximum(Y[0], 0.0, out=Y[0])
+                np.maximum(Y[_U], 0.0, out=Y[_U])
             deriv(Y, k + 1, F0)
-    res = out.transpose(1, 2, 0).reshape(6, T, Mp, K1)
-    return EnsembleRun(t_nodes, res[0], res[1], res[2], res[3], res[4], res[5])
+    res = Ys[:, [_N, _E, _PSI, _PHI]].transpose(1, 2, 0).reshape(4, T, Mp, K1)
+    vel = Vs.transpose(1, 2, 0).reshape(2, T, Mp, K1)
+    return EnsembleRun(t_nodes, res[0], res[1], res[2], res[3], vel[0], vel[1])
+
+
+AB2_MAX_HLAMBDA = 0.5   # |h lambda| of the fastest linear mode for "ab2" (stable to 1 on the real axis)
+
+
+def ab2_ok(ep: EnsembleParams, h_s: float) -> bool:
+    """Two-step Adams-Bashforth is stable at step ``h_s`` for every member: the eigenvalues of
+    each member's linear lateral system (v', p', r', phi at U0; rates times U0/L) times h
+    within AB2_MAX_HLAMBDA. Heun's region is twice as large on the real axis."""
+    th = ep.theta[:, :, 0:4]
+    A = np.zeros((th.shape[0], 4, 4))
+    A[:, 0:3, :] = th
+    A[:, 3, 1] = 1.0
+    if not np.all(np.isfinite(A)) or h_s <= 0:
+        return False
+    lam = np.linalg.eigvals(A) * (h_s * ep.u0_mps / ep.length_m)
+    return bool(np.all(np.abs(lam) <= AB2_MAX_HLAMBDA))
 
 
 # ---- spread -> corridor ---------------------------------------------------------------------
@@ -575,6 +645,8 @@ class Corridor:
         self._hist: deque = deque()        # recent states (hindcast inputs and track)
         self._pubs: deque = deque()        # recent publications
         self._next_hind = -math.inf
+        self._scheme_key: tuple | None = None
+        self._scheme_val = "heun"
         self.n_hindcasts = 0
         self.last: CorridorResult | None = None   # of the last published prediction (benches)
 
@@ -636,14 +708,17 @@ class Corridor:
             cn=cn + sc * Z[:, 6], ce=ce + sc * Z[:, 7])
 
     def run(self, state, model, ident, current, schedules: list[OrderSchedule],
-            rudder_rate_radps: float) -> tuple[Spread, EnsembleRun] | None:
+            rudder_rate_radps: float, spread_only: bool = False) -> tuple[Spread, EnsembleRun] | None:
+        """The ensemble for ``schedules`` from ``state``; ``spread_only``: its members' paths are
+        not published (the held-order corridor: the predictor draws the path), so the cheaper
+        "ab2" scheme is used where stable."""
         ep = self.params(ident, model)
         if ep is None:
             return None
         t_nodes = self.nodes(model)
         inp = input_track(state, schedules, t_nodes, self.pcfg, rudder_rate_radps)
         run = integrate(ep, self.start(state, current, ep.n_members), inp, t_nodes,
-                        self.pcfg.roll_kinematics)
+                        self.pcfg.roll_kinematics, self._scheme(ep, t_nodes) if spread_only else "heun")
         return spread(run, roll_bias(model, self.pcfg)), run
 
     def calibrate(self, sp: Spread, j: int, t_off: np.ndarray, nominal_roll: tuple[float, float],
@@ -676,7 +751,7 @@ class Corridor:
         if not self.cfg.enabled or pred.model in ("ctrv", "dr") \
                 or not pred.model_usable:
             return pred
-        res = self.run(state, model, ident, current, [OrderSchedule.held()], rudder_rate_radps)
+        res = self.run(state, model, ident, current, [OrderSchedule.held()], rudder_rate_radps, spread_only=True)
         if res is None:
             return pred
         self._pubs.append(_Pub(state.t_s, state, self._ep, current))
@@ -723,7 +798,7 @@ class Corridor:
         nn = col("n_abs_n_rpm2", 0.0)
         inp = InputTrack(d[None], dsq[None], nn[None], st0.ok("n_abs_n_rpm2"))
         run = integrate(pub.params, self.start(st0, pub.current, pub.params.n_members), inp, nodes,
-                        self.pcfg.roll_kinematics)
+                        self.pcfg.roll_kinematics, self._scheme(pub.params, nodes))
         sp = spread(run)
         n_true = col("north_m") - st0.north_m
         e_true = col("east_m") - st0.east_m
@@ -747,6 +822,16 @@ class Corridor:
                 self.calib.add_roll((true_max - nom_max) / self.roll_sigma(float(sd), nom_max - start))
         self.n_hindcasts += 1
         return True
+
+    def _scheme(self, ep: EnsembleParams, t_nodes: np.ndarray) -> str:
+        """"ab2" where every member's linear lateral modes are well inside its stability
+        region at this step (cached per parameter set), else "heun"."""
+        h = float(t_nodes[1] - t_nodes[0]) if len(t_nodes) > 1 else 0.0
+        key = (id(ep), h)
+        if key != self._scheme_key:
+            self._scheme_key = key
+            self._scheme_val = "ab2" if ab2_ok(ep, h) else "heun"
+        return self._scheme_val
 
     def roll_sigma(self, ensemble_std_deg: float, heel_change_deg: float) -> float:
         """1-sigma max-roll uncertainty before calibration (CorridorConfig)."""
