@@ -42,7 +42,7 @@ from companion.core.units import DEG  # noqa: E402
 from companion.filter.current import CurrentEstimator  # noqa: E402
 from companion.formats.truth import to_ship_state  # noqa: E402
 from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
-from companion.predict.corridor import CorridorConfig, ellipse_k  # noqa: E402
+from companion.predict.corridor import CorridorConfig, ellipse_k, half_width  # noqa: E402
 from companion.predict.predictor import PredictConfig, Predictor  # noqa: E402
 from companion.predict.trust import TrustStage  # noqa: E402
 from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
@@ -78,7 +78,7 @@ def _sim(name: str) -> tuple[Simulator, float]:
     return sim, float(sim.cfg.rudder_limit_deg)
 
 
-def run(name: str, every_lu: float, duration_lu: float) -> dict:
+def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = None) -> dict:
     """One scenario: states at 5 Hz, publication at 1 Hz (the pipeline's rates), a held-order
     fork every ``every_lu`` L/U0 scored at the FRACTIONS of the 4.8 L/U0 horizon, and after
     YOUNG_LU the rudder trials every TRIAL_EVERY_LU against forks given the same orders."""
@@ -95,7 +95,7 @@ def run(name: str, every_lu: float, duration_lu: float) -> dict:
     cur = CurrentEstimator(scale=ShipScale(L, U0))
     pcfg = PredictConfig(rudder_limit_deg=lim, horizon_s=H, track_every_s=H / 60.0, length_m=L, u0_mps=U0)
     pred = Predictor(pcfg)
-    stage = TrustStage(CorridorConfig(), pcfg, L)
+    stage = TrustStage(CorridorConfig(**(corridor or {})), pcfg, L)
     cor = stage.corridor
     reqs = [r for r in standard_trials(lim) if r.label in RUDDER_TRIALS]
     recs, trials = [], []
@@ -124,6 +124,7 @@ def run(name: str, every_lu: float, duration_lu: float) -> dict:
                     n, e, _, _ = sim.fork().advance_held(h_steps)
                     offs = np.array([q[0] for q in p.path])
                     raw_a, raw_c = cor.last.along_std_raw_m, cor.last.cross_std_raw_m
+                    cur_m = np.broadcast_to(cor.last.current_std_m, raw_a.shape)
                     rec = {"t_lu": tr.t_s / LU, "hw120": (p.along_hw_m[-1] / L, p.cross_hw_m[-1] / L)}
                     for fr in FRACTIONS:
                         i = int(np.argmin(np.abs(offs - fr * H)))
@@ -133,8 +134,8 @@ def run(name: str, every_lu: float, duration_lu: float) -> dict:
                         al, cx = _along_cross(p, i, dn, de)
                         for pr in PROBS:
                             f = float(cor.calib.factor_at(np.array([offs[i]]), pr)[0])
-                            ka = ellipse_k(pr) * f * raw_a[i]
-                            kc = ellipse_k(pr) * f * raw_c[i]
+                            ka = half_width(ellipse_k(pr), f, raw_a[i], cur_m[i])
+                            kc = half_width(ellipse_k(pr), f, raw_c[i], cur_m[i])
                             unb = not (math.isfinite(ka) and math.isfinite(kc))
                             rec[(pr, fr)] = True if unb else bool((al / ka) ** 2 + (cx / kc) ** 2 <= 1.0)
                             rec[("unb", fr)] = bool(unb)
@@ -155,7 +156,8 @@ def run(name: str, every_lu: float, duration_lu: float) -> dict:
                         al, cx = _along_cross(tp, len(tp.path) - 1, dn, de)
                         inside = (al / tp.along_hw_m[-1]) ** 2 + (cx / tp.cross_hw_m[-1]) ** 2 <= 1.0 \
                             if tp.along_hw_m and math.isfinite(tp.along_hw_m[-1]) else True
-                        trials.append({"err": math.hypot(dn, de) / L, "inside": bool(inside),
+                        trials.append({"err": math.hypot(dn, de) / L, "inside": bool(inside), "label": tp.trial,
+                                       "t_lu": tr.t_s / LU, "hw": max(tp.along_hw_m[-1], tp.cross_hw_m[-1]) / L,
                                        "ms": 1e3 * dt / max(1, len(tps))})
         sim.step()
     return {"name": name, "recs": recs, "trials": trials,
@@ -277,6 +279,8 @@ def main(argv=None) -> int:
                     help="held-order fork every this many L/U0 (default 0.16: 4 s on the containership)")
     ap.add_argument("--duration-lu", type=float, default=24.0,
                     help="run length of the containership suite in L/U0 (default 24: 600 s; the fleet's: FLEET)")
+    ap.add_argument("--corridor", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="CorridorConfig settings to try (numbers), e.g. turn_rel=0.02")
     ap.add_argument("--json", help="also write the per-scenario records here (before/after comparisons)")
     ap.add_argument("--timing", action="store_true", help="only the cost of a corridor and of 8 trial paths")
     a = ap.parse_args(argv)
@@ -286,7 +290,9 @@ def main(argv=None) -> int:
     names = a.only or (list(SCENARIOS) + list(FLEET))
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
-        results = list(ex.map(run, names, [a.every_lu] * len(names), [a.duration_lu] * len(names)))
+        over = {k: float(v) for k, v in (x.split("=", 1) for x in a.corridor)}
+        results = list(ex.map(run, names, [a.every_lu] * len(names), [a.duration_lu] * len(names),
+                              [over] * len(names)))
     print(table(results))
     print(f"wall {time.perf_counter() - t0:.0f} s; perfect sensors; forks every {a.every_lu:g} L/U0")
     if a.json:

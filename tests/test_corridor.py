@@ -141,3 +141,52 @@ def test_spread_only_scheme_matches_a_fine_step_reference():
     for a, b in ((sp.along_std_m, ref.along_std_m[:, ::10]), (sp.cross_std_m, ref.cross_std_m[:, ::10])):
         assert np.all(np.abs(a[0, 5:] - b[0, 5:]) <= 0.03 * b[0, 5:] + 0.05)
     assert not ab2_ok(ep, 100.0 * (t[1] - t[0]))
+
+
+def test_turn_error_is_the_derivative_of_a_circle_by_its_turn():
+    """A steady turn at rate r and speed U: the path with the heading change (1 + eps) times as
+    large differs by eps x U r (integral of tau (-sin r tau, cos r tau)), analytically."""
+    from companion.predict.corridor import EnsembleRun, turn_error
+    U, r = 7.0, math.radians(0.5)
+    t = np.linspace(0.0, 120.0, 61)
+    psi = r * t
+    run = EnsembleRun(t, *(x[None, None, :] for x in ((U / r) * np.sin(psi), (U / r) * (1 - np.cos(psi)),
+                                                       psi, 0 * t, U * np.cos(psi), U * np.sin(psi))))
+    sa, sc = turn_error(run)
+    dn = U * r * (t * np.cos(psi) / r - np.sin(psi) / r ** 2)
+    de = U * r * (t * np.sin(psi) / r + (np.cos(psi) - 1) / r ** 2)
+    along, cross = dn * np.cos(psi) + de * np.sin(psi), -dn * np.sin(psi) + de * np.cos(psi)
+    assert np.allclose(sa[0], along, atol=0.01 * np.max(np.abs(cross)))
+    assert np.allclose(sc[0], cross, rtol=0.01, atol=0.05)
+    assert np.max(np.abs(turn_error(EnsembleRun(t, *(x[None, None, :] for x in (
+        U * t, 0 * t, 0 * t, 0 * t, U + 0 * t, 0 * t))))[1])) == 0.0   # straight: no term
+
+
+def test_unknown_current_widens_by_the_gps_minus_log_speed():
+    """While there is no current estimate the path ignores the current: the corridor adds the
+    GPS-minus-log speed (here exactly the current, 0.8 m/s) x t per axis, not a fixed prior."""
+    import dataclasses
+
+    from companion.core.state import ShipState
+    from companion.filter.current import NO_CURRENT
+    from companion.predict.corridor import Corridor, gps_minus_log_mps, half_width
+    from companion.predict.predictor import PredictConfig
+    psi, u, v, cn, ce = math.radians(30.0), 7.0, 0.2, 0.8 * math.cos(1.0), 0.8 * math.sin(1.0)
+    vn = u * math.cos(psi) - v * math.sin(psi) + cn
+    ve = u * math.sin(psi) + v * math.cos(psi) + ce
+    s = ShipState(t_s=0.0, u_mps=u, v_mps=v, psi_rad=psi, vn_mps=vn, ve_mps=ve,
+                  valid=frozenset({"u_mps", "v_mps", "psi_rad", "vn_mps", "ve_mps"}))
+    assert gps_minus_log_mps(s) == pytest.approx(0.8, abs=1e-9)
+    cfg = CorridorConfig()
+    cor = Corridor(cfg, PredictConfig())
+    assert cor.current_std(s, NO_CURRENT) == pytest.approx(0.8)
+    assert cor.current_std(dataclasses.replace(s, valid=frozenset()), NO_CURRENT) == cfg.current_unknown_std_mps
+    assert cor.current_std(s, dataclasses.replace(NO_CURRENT, valid=True)) == cfg.current_std_mps
+    assert half_width(2.0, 1.5, 3.0, 4.0) == pytest.approx(2.0 * math.hypot(4.5, 4.0))
+
+
+def test_calibrator_counts_hindcasts_not_their_nodes():
+    """Five nodes of one hindcast in one bucket are one point (the bucket's last)."""
+    cal = Calibrator(CorridorConfig(), 120.0)
+    cal.add(np.array([1.0, 3.0, 5.0, 7.0, 9.0, 15.0]), np.array([1.0, 4.0, 2.0, 0.5, 3.0, 7.0]))
+    assert list(cal.d2[0]) == [3.0] and list(cal.d2[1]) == [7.0] and cal.n_scored == 2

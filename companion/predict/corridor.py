@@ -9,7 +9,13 @@ An ensemble of the identified model, integrated as one numpy array with a leadin
   (``IdentConfig.diff_window_s``): overlapping windows count each datum m times, so P sigma2
   alone is m-fold over-confident. Antithetic pairs (z, -z) keep the ensemble centred;
 - **state draws**: the start state's uncertainty (heading, yaw and roll rate, roll, speed) at the
-  pre-filter's noise figures and the current estimate's;
+  pre-filter's noise figures;
+- **model structure** (``turn_error``): the parameter covariance does not see a linear model's
+  error in a sustained turn; the path is given a relative error ``turn_rel`` of its heading
+  change, a spread that is nil on a straight course and grows in a turn;
+- **current**: its displacement is sigma t exactly (the kinematics add it), so it is added to
+  the calibrated spread, not drawn (``Corridor.current_std``): the estimate's figure, or while
+  there is none (the path ignores the current) the GPS-minus-log speed;
 - **integration**: the same prime-I rate model as the predictor (x' += tau (A' x' + B' delta +
   N' t(x') + e0'), tau = h U / L, surge eq. 2.6, kinematics with cos phi) at a coarser step
   (``step_LU`` in L/U0) with Heun's method where the members' paths are published (trials,
@@ -24,17 +30,20 @@ the true point lies inside the ellipse with these semi-axes with probability p (
 
 **Calibration** (``Calibrator``): P under forgetting and a linear model on a nonlinear ship are
 over-confident, so the spread is multiplied by a factor measured on the ship's own track:
-every published prediction whose orders (rudder and RPM order, or the rudder angle where no
-order is known) stayed unchanged until now is scored at its offset ``t - t0`` against the
-present pre-filtered position: the squared Mahalanobis distance d^2 with the raw spread; the
-factor for an offset bucket is sqrt(quantile_p(d^2) / chi2_2(p)), so that p of recent points
-fall inside. A bucket with too few scored points takes the larger of ``young_inflation`` and
-the nearest shorter bucket's factor: a young model draws a wide corridor, not a wrong narrow
-one. The max-roll interval is inflated by the same factor at the horizon.
+every ``calib_every_s`` the ensemble of the publication about one horizon ago is re-run over
+the rudder, RPM and speed the ship really had since (a *hindcast*, with the current known now:
+the model is judged, not the current), and the squared Mahalanobis distance d^2 of the
+pre-filtered track from it is recorded per offset bucket, one point per hindcast and bucket
+(its nodes there are not independent); the factor for a bucket is sqrt(quantile_p(d^2) /
+chi2_2(p)), so that p of recent points fall inside. A bucket with too few hindcasts takes the
+larger of ``young_inflation`` and the nearest shorter bucket's factor: a young model draws a
+wide corridor, not a wrong narrow one. The max-roll interval is inflated by the same factor
+at the horizon.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 from collections import deque
@@ -64,12 +73,14 @@ class CorridorConfig:
     roll_rate_std_degps: float = 0.02
     speed_std_mps: float = 0.02
     current_std_mps: float = 0.03   # a valid current estimate (Doppler log, 20 s smoothing)
-    current_unknown_std_mps: float = 0.25   # no estimate yet: a tidal current's prior (~0.5 kn)
+    current_unknown_std_mps: float = 0.25   # no estimate yet: a tidal current's prior (~0.5 kn),
+                                            # or the GPS-minus-log speed if larger
+    turn_rel: float = 0.02          # model-structure term: relative error of the heading change (turn_error)
     # calibration on the ship's own track (hindcasts)
     calib_every_s: float = 2.5      # a hindcast every this many seconds
     calib_bucket_s: float = 10.0    # offsets grouped in buckets this wide
-    calib_window: int = 120         # last N scored points per bucket (5 min of hindcasts)
-    calib_min: int = 24             # fewer: the bucket is young
+    calib_window: int = 120         # last N hindcasts per bucket (5 min)
+    calib_min: int = 24             # fewer: the bucket is young (1 min of hindcasts)
     young_inflation: float = 3.0    # factor of a young bucket (at least)
     inflation_min: float = 0.25
     inflation_max: float = 50.0
@@ -86,8 +97,15 @@ class CorridorConfig:
             raise ValueError("corridor.members must be an even number >= 2 (antithetic pairs), e.g. 24")
         if not (self.step_LU > 0 and self.max_step_s > 0 and self.max_steps >= 10):
             raise ValueError("corridor.step_LU and max_step_s must be > 0, max_steps >= 10")
+        if not 0.0 <= self.turn_rel <= 1.0:
+            raise ValueError("corridor.turn_rel must be in [0, 1] (a relative error of the turn), e.g. 0.02")
         if not 1.0 <= self.young_inflation <= self.inflation_max or self.inflation_min <= 0:
             raise ValueError("corridor: 0 < inflation_min, 1 <= young_inflation <= inflation_max")
+
+
+def half_width(k: float, f, raw_std_m, current_std_m=0.0):
+    """Corridor half-width: k x the calibrated model spread (f x raw) (+) the current's."""
+    return k * np.hypot(f * raw_std_m, current_std_m)
 
 
 def ellipse_k(p: float) -> float:
@@ -501,6 +519,7 @@ class Spread:
     roll_stbd_std_deg: np.ndarray
     roll_diverged: np.ndarray        # bool (T,): members' max roll unbounded / non-finite
     nominal: EnsembleRun             # member 0 of each path (T, 1, K+1)
+    current_std_mps: float = 0.0     # the current's uncertainty, 1 sigma per axis (``current_std``)
 
 
 def _robust_std(dev: np.ndarray) -> np.ndarray:
@@ -512,13 +531,34 @@ def _robust_std(dev: np.ndarray) -> np.ndarray:
     return np.quantile(a, 0.6827, axis=1, method="higher")
 
 
-def spread(run: EnsembleRun, roll_bias_rad: float = 0.0) -> Spread:
-    """Members that diverge (an early model's wild draws) make the spread infinite: unbounded."""
+def spread(run: EnsembleRun, roll_bias_rad: float = 0.0, turn_rel: float = 0.0) -> Spread:
+    """Members that diverge (an early model's wild draws) make the spread infinite: unbounded.
+    ``turn_rel`` > 0 adds the model-structure term (``turn_error``) in quadrature."""
     with np.errstate(all="ignore"):
-        return _spread(run, roll_bias_rad)
+        return _spread(run, roll_bias_rad, turn_rel)
 
 
-def _spread(run: EnsembleRun, roll_bias_rad: float) -> Spread:
+def turn_error(run: EnsembleRun) -> tuple[np.ndarray, np.ndarray]:
+    """Along- and cross-track displacement (m per unit relative error, (T, K+1)) of each path's
+    nominal member if its heading change were (1 + eps) times as large: the course at tau turned
+    by eps (psi(tau) - psi0), the ground velocity with it, integrated. The error of a model whose
+    turning is off by a fraction (structure the parameter covariance does not see: a linear
+    model in a sustained hard turn) grows so: nothing on a straight course, fast in a turn."""
+    t = run.t_s
+    psi = run.psi_rad[:, 0, :]
+    vn, ve = run.vn_mps[:, 0, :], run.ve_mps[:, 0, :]
+    d = psi - psi[:, :1]
+    gn, ge = -d * ve, d * vn
+    dt = np.diff(t)[None, :]
+    zn = np.concatenate([np.zeros_like(gn[:, :1]), np.cumsum(0.5 * dt * (gn[:, 1:] + gn[:, :-1]), axis=1)], axis=1)
+    ze = np.concatenate([np.zeros_like(ge[:, :1]), np.cumsum(0.5 * dt * (ge[:, 1:] + ge[:, :-1]), axis=1)], axis=1)
+    sp = np.hypot(vn, ve)
+    tn = np.where(sp > 1e-6, vn / sp, np.cos(psi))
+    te = np.where(sp > 1e-6, ve / sp, np.sin(psi))
+    return zn * tn + ze * te, -zn * te + ze * tn
+
+
+def _spread(run: EnsembleRun, roll_bias_rad: float, turn_rel: float = 0.0) -> Spread:
     n, e = run.north_m, run.east_m
     dn = n[:, 1:, :] - n[:, :1, :]
     de = e[:, 1:, :] - e[:, :1, :]
@@ -531,6 +571,10 @@ def _spread(run: EnsembleRun, roll_bias_rad: float) -> Spread:
     cross = -dn * te + de * tn
     a_std = _robust_std(along)
     c_std = _robust_std(cross)
+    if turn_rel > 0:
+        sa, sc = turn_error(run)
+        a_std = np.hypot(a_std, turn_rel * sa)
+        c_std = np.hypot(c_std, turn_rel * sc)
     phi = np.degrees(run.phi_rad - roll_bias_rad)
     wild = ~np.isfinite(phi).all(axis=2) | (np.abs(phi) > 90.0).any(axis=2)    # (T, Mp): capsized
     port = np.maximum(0.0, -phi.min(axis=2))
@@ -559,10 +603,16 @@ class Calibrator:
         self.n_scored = 0
 
     def add(self, t_off: np.ndarray, d2: np.ndarray) -> None:
+        """One hindcast's d^2 at its offsets: one point per bucket (its last offset there, the
+        one nearest where ``factor_at`` puts the bucket's factor), so a bucket's window counts
+        hindcasts, not their correlated nodes."""
+        last: dict[int, float] = {}
         for t, d in zip(t_off, d2):
             if t > 0 and math.isfinite(d):
-                self.d2[min(self.nb - 1, int(t / self.cfg.calib_bucket_s - 1e-9))].append(float(d))
-                self.n_scored += 1
+                last[min(self.nb - 1, int(t / self.cfg.calib_bucket_s - 1e-9))] = float(d)
+        for b, d in last.items():
+            self.d2[b].append(d)
+            self.n_scored += 1
 
     def add_roll(self, d: float) -> None:
         if math.isfinite(d):
@@ -617,6 +667,7 @@ class CorridorResult:
     roll_port_deg: tuple[float, float]      # interval of the port max roll (nan, nan if unknown)
     roll_stbd_deg: tuple[float, float]
     roll_known: bool
+    current_std_m: np.ndarray | float = 0.0   # the current's 1-sigma displacement at t_s (m)
 
 
 @dataclass(frozen=True)
@@ -646,6 +697,7 @@ class Corridor:
         self._pubs: deque = deque()        # recent publications
         self._next_hind = -math.inf
         self._scheme_key: tuple | None = None
+        self._current = None                # the latest current estimate (hindcasts)
         self._scheme_val = "heun"
         self.n_hindcasts = 0
         self.last: CorridorResult | None = None   # of the last published prediction (benches)
@@ -695,7 +747,6 @@ class Corridor:
         cur_ok = current is not None and current.valid
         cn = current.vn_mps if cur_ok else 0.0
         ce = current.ve_mps if cur_ok else 0.0
-        sc = c.current_std_mps if cur_ok else c.current_unknown_std_mps
 
         def f(x):
             return x if math.isfinite(x) else 0.0
@@ -705,7 +756,18 @@ class Corridor:
             r=f(state.r_radps) + c.yaw_rate_std_degps * DEG * Z[:, 3],
             phi=f(state.phi_rad) + c.roll_std_deg * DEG * Z[:, 4],
             psi=f(state.psi_rad) + c.heading_std_deg * DEG * Z[:, 5],
-            cn=cn + sc * Z[:, 6], ce=ce + sc * Z[:, 7])
+            cn=np.full(n_members, cn), ce=np.full(n_members, ce))
+
+    def current_std(self, state, current) -> float:
+        """1-sigma per axis of the current the path uses (the estimate, or none while it is
+        not valid): ``current_std_mps`` for an estimate, else the larger of a tidal current's
+        prior and the GPS-minus-log speed. Its displacement grows as sigma t exactly (the
+        kinematics add the current), so it is added to the calibrated model spread, not
+        drawn and scaled with it (``half_width``)."""
+        c = self.cfg
+        if current is not None and current.valid:
+            return c.current_std_mps
+        return max(c.current_unknown_std_mps, gps_minus_log_mps(state))
 
     def run(self, state, model, ident, current, schedules: list[OrderSchedule],
             rudder_rate_radps: float, spread_only: bool = False) -> tuple[Spread, EnsembleRun] | None:
@@ -719,7 +781,8 @@ class Corridor:
         inp = input_track(state, schedules, t_nodes, self.pcfg, rudder_rate_radps)
         run = integrate(ep, self.start(state, current, ep.n_members), inp, t_nodes,
                         self.pcfg.roll_kinematics, self._scheme(ep, t_nodes) if spread_only else "heun")
-        return spread(run, roll_bias(model, self.pcfg)), run
+        sp = spread(run, roll_bias(model, self.pcfg), self.cfg.turn_rel)
+        return dataclasses.replace(sp, current_std_mps=self.current_std(state, current)), run
 
     def calibrate(self, sp: Spread, j: int, t_off: np.ndarray, nominal_roll: tuple[float, float],
                   start_roll_deg: float, probability: float | None = None) -> CorridorResult:
@@ -730,6 +793,7 @@ class Corridor:
         x = np.interp(t_off, sp.t_s, sp.cross_std_m[j])
         f = self.calib.factor_at(t_off, p)
         k = ellipse_k(p)
+        cur = sp.current_std_mps * t_off
         hw_roll = interval_z(p) * self.calib.roll_factor(p)
         known = not bool(sp.roll_diverged[j])
         ivs = []
@@ -743,7 +807,8 @@ class Corridor:
         if not known:
             ivs = [(math.nan, math.nan), (math.nan, math.nan)]
         with np.errstate(over="ignore", invalid="ignore"):   # an unbounded spread stays +inf
-            return CorridorResult(p, t_off, k * f * a, k * f * x, a, x, f, ivs[0], ivs[1], known)
+            return CorridorResult(p, t_off, half_width(k, f, a, cur), half_width(k, f, x, cur), a, x, f,
+                                  ivs[0], ivs[1], known, cur)
 
     def attach(self, pred, state, model, ident, current, rudder_rate_radps: float):
         """The prediction with corridor fields (only for the identified model: the baselines'
@@ -755,6 +820,7 @@ class Corridor:
         if res is None:
             return pred
         self._pubs.append(_Pub(state.t_s, state, self._ep, current))
+        self._current = current
         while self._pubs and self._pubs[0].t_s < state.t_s - self.pcfg.horizon_s - 2 * self.cfg.calib_every_s:
             self._pubs.popleft()
         if state.t_s >= self._next_hind:
@@ -797,9 +863,16 @@ class Corridor:
             dsq = d * d
         nn = col("n_abs_n_rpm2", 0.0)
         inp = InputTrack(d[None], dsq[None], nn[None], st0.ok("n_abs_n_rpm2"))
-        run = integrate(pub.params, self.start(st0, pub.current, pub.params.n_members), inp, nodes,
+        # the model is judged, not the current: the best estimate known now (hindsight)
+        cur_now = self._current if self._current is not None else pub.current
+        cur_std = (self.cfg.current_std_mps if cur_now is not None and cur_now.valid
+                   else self.cfg.current_unknown_std_mps) * nodes
+        if cur_now is not None and not cur_now.valid and math.isfinite(cur_now.vn_mps) \
+                and math.isfinite(cur_now.ve_mps):
+            cur_now = dataclasses.replace(cur_now, valid=True)   # the raw estimate beats none
+        run = integrate(pub.params, self.start(st0, cur_now, pub.params.n_members), inp, nodes,
                         self.pcfg.roll_kinematics, self._scheme(pub.params, nodes))
-        sp = spread(run)
+        sp = spread(run, 0.0, self.cfg.turn_rel)
         n_true = col("north_m") - st0.north_m
         e_true = col("east_m") - st0.east_m
         dn = n_true - sp.nominal.north_m[0, 0]
@@ -809,7 +882,8 @@ class Corridor:
         a = (dn * vn + de * ve) / spd
         c = (-dn * ve + de * vn) / spd
         with np.errstate(all="ignore"):
-            d2 = (a / np.maximum(sp.along_std_m[0], 1e-3)) ** 2 + (c / np.maximum(sp.cross_std_m[0], 1e-3)) ** 2
+            d2 = a ** 2 / np.maximum(sp.along_std_m[0] ** 2 + cur_std ** 2, 1e-6) \
+                + c ** 2 / np.maximum(sp.cross_std_m[0] ** 2 + cur_std ** 2, 1e-6)
         self.calib.add(nodes, d2)
         phi = np.degrees(col("phi_rad"))
         if np.all(np.isfinite(phi)) and not sp.roll_diverged[0] and span >= 0.9 * H:
@@ -843,6 +917,17 @@ class Corridor:
         h = min(self.cfg.max_step_s, self.cfg.step_LU * ep.length_m / ep.u0_mps)
         n = int(min(self.cfg.max_steps, max(2, math.ceil(span_s / h - 1e-9))))
         return np.linspace(0.0, span_s, n + 1)
+
+
+def gps_minus_log_mps(state) -> float:
+    """|ground velocity (GPS) - water velocity (log surge and sway turned by the heading)|:
+    the current the path ignores while there is no estimate yet (0 when not measured)."""
+    if not state.ok("vn_mps", "ve_mps", "u_mps", "psi_rad"):
+        return 0.0
+    v = state.v_mps if math.isfinite(state.v_mps) else 0.0
+    c, s = math.cos(state.psi_rad), math.sin(state.psi_rad)
+    d = math.hypot(state.vn_mps - (state.u_mps * c - v * s), state.ve_mps - (state.u_mps * s + v * c))
+    return d if math.isfinite(d) else 0.0
 
 
 def roll_bias(model, pcfg) -> float:
