@@ -113,8 +113,9 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
     pipe = Pipeline(cfg)
     horizon = HORIZON_UNITS * T
     h_steps = int(math.ceil(horizon / sim.h))
-    bench_pred = Predictor(dataclasses.replace(cfg.predict, horizon_s=horizon,
-                                               track_every_s=horizon / 48.0))
+    # the ship's envelope (L, U0) as the pipeline's own predictor has it
+    bench_pred = Predictor(dataclasses.replace(cfg.predict, horizon_s=horizon, track_every_s=horizon / 48.0,
+                                               length_m=spec.length_m, u0_mps=spec.u0_mps))
     keep = max(10.0, 2.0 * T)
     forks: deque = deque()
     recs = []
@@ -156,7 +157,8 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
                     continue
                 n_h, e_h, psi_h, _ = fk.fork().advance_held(h_steps)
                 model = pipe.model
-                rec = {"t": t, "pub": bool(p.model_usable), "dpsi": abs(math.degrees(psi_h[-1] - psi_h[0]))}
+                # published = the identified model's path (a fall-back is flagged model_usable too)
+                rec = {"t": t, "pub": bool(p.model_usable) and p.model not in ("ctrv", "dr"), "dpsi": abs(math.degrees(psi_h[-1] - psi_h[0]))}
                 for kind in PREDICTORS:
                     if kind == "model":
                         try:   # forced even while unusable: may diverge (counted, NaN)

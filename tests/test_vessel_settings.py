@@ -117,7 +117,7 @@ def test_servo_map_rudder_and_skid_steering():
         _decode(dec, _param(mav, name, v))
     assert dec.steering_mode == "skid"
     out = _decode(dec, _servo_msg(mav, 1750, 1250))   # port ahead, stbd astern: turning to stbd
-    assert [(m.kind, m.index) for m in out] == [(Kind.SHAFT_RPM, 0), (Kind.SHAFT_RPM, 1)]
+    assert [(m.kind, m.index) for m in out] == [(Kind.SHAFT_RPM, 2), (Kind.SHAFT_RPM, 1)]  # NMEA numbers
     assert [m.value for m in out] == pytest.approx([80.0, -80.0])
     # configured, no parameters needed; other channels
     dec2 = MavlinkDecoder(MavlinkConfig(servo=ServoMap(steering="skid", left_channel=2, right_channel=4)))

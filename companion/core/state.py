@@ -30,9 +30,13 @@ class ShipState:
     phi_rad: float = NAN            # roll angle (+ heel to stbd)
     psi_rad: float = NAN            # true heading, wrapped to [0, 2 pi)
     delta_rad: float = NAN          # effective rudder delta_R = sum of rudders (eq. 2.1)
-    delta_sq_rad2: float = NAN      # surge rudder input sum delta_i^2 (eq. 2.1)
+    delta_sq_rad2: float = NAN      # surge rudder input sum delta_i^2 (eq. 2.1); diff_thrust^2 without a rudder
     n_rpm: float = NAN              # mean shaft speed (display)
     n_abs_n_rpm2: float = NAN       # thrust input sum n_i |n_i| (eq. 2.2), rpm^2
+    # differential thrust of a rudderless boat steered by its shafts (skid steer), nondimensional
+    # in [-1, 1]: (sum_port n|n| - sum_stbd n|n|) / sum n^2, + = port faster = yaw moment to
+    # stbd; valid only on a vessel with port and stbd shafts and no rudder (``steer``)
+    diff_thrust: float = NAN
     rudders_rad: tuple[float, ...] = ()
     shafts_rpm: tuple[float, ...] = ()
     delta_order_rad: float = NAN    # ordered (commanded) effective rudder, if known (ROR / autopilot)
@@ -50,6 +54,22 @@ class ShipState:
     def ok(self, *names: str) -> bool:
         """True when every named field is valid (and finite)."""
         return all(n in self.valid for n in names)
+
+    @property
+    def steering(self) -> str:
+        """What the models' steering input ``steer`` is: ``"rudder"`` (the effective rudder
+        ``delta_rad``), ``"diff_thrust"`` (a rudderless boat's ``diff_thrust``) or ``""`` (none
+        valid). The pre-filter never makes both valid on one vessel (docs/design.md sec. 2)."""
+        v = self.valid
+        return "rudder" if "delta_rad" in v else ("diff_thrust" if "diff_thrust" in v else "")
+
+    @property
+    def steer(self) -> float:
+        """The models' steering input (the regressor's input column, the predictor's held
+        input): ``delta_rad`` (rad) or ``diff_thrust`` (nondimensional), see ``steering``;
+        nan when neither is valid."""
+        v = self.valid
+        return self.delta_rad if "delta_rad" in v else (self.diff_thrust if "diff_thrust" in v else NAN)
 
     @staticmethod
     def csv_columns() -> list[str]:

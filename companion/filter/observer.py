@@ -101,15 +101,16 @@ class CurrentObserver:
             F = np.eye(4)
             Q = np.zeros((4, 4))
             u, v = float(x[0]), float(x[1])
-            usable = model is not None and getattr(model, "usable", False) and s.ok("r_radps", "delta_rad")
+            usable = model is not None and getattr(model, "usable", False) and s.ok("r_radps") and bool(s.steering)
             if usable:
                 h = float(model.h_s)
                 p = s.p_radps if s.ok("p_radps") else 0.0
                 phi = s.phi_rad if s.ok("phi_rad") else 0.0
                 U = math.hypot(u, v)
-                v1 = model.lateral_step(v, p, s.r_radps, phi, s.delta_rad, U, False)[0]
+                d = s.steer   # the steering input (rudder or differential thrust)
+                v1 = model.lateral_step(v, p, s.r_radps, phi, d, U, False)[0]
                 eps = 1e-3
-                dv = (model.lateral_step(v + eps, p, s.r_radps, phi, s.delta_rad, U, False)[0] - v1) / eps
+                dv = (model.lateral_step(v + eps, p, s.r_radps, phi, d, U, False)[0] - v1) / eps
                 a = dt / h  # model step h, state interval dt: scale the increment
                 x[1] = v + a * (v1 - v)
                 F[1, 1] = 1.0 + a * (dv - 1.0)

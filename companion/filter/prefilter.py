@@ -138,6 +138,10 @@ class PreFilterConfig:
     rudder_from_order: bool = True
     rudder_gear_rate_radps: float | None = None  # containership 5 deg/s
     rudder_gear_tc_s: float | None = None        # containership 1 s
+    # No rudder (angle or order) ever seen but port and stbd shafts (NMEA RPM odd = stbd,
+    # even = port; MAVLink skid steer): their differential thrust is the steering input
+    # (ShipState.diff_thrust, .steer); false = such a boat has no steering input
+    diff_thrust_steering: bool = True
     # plausibility limits (reject beyond): sensor ranges
     max_yaw_rate_radps: float = 6.0
     max_roll_rate_radps: float = 3.0
@@ -445,6 +449,7 @@ class PreFilter:
         self.rejected: dict[str, int] = {}
         self.missing: dict[str, int] = {}
         self._ever_valid: set[str] = set()
+        self.rudder_seen = False             # a rudder angle or order ever accepted: it steers
         self.states_out = 0
         self._reset_filters()
 
@@ -640,6 +645,8 @@ class PreFilter:
         if self.sources.offer(key, m.kind, m.source, m.t_s):
             self.held[key] = (m.t_s, m.values)
             self._count(self.accepted, m.kind)
+            if key[0] != Kind.SHAFT_RPM:
+                self.rudder_seen = True
 
     def _chain(self, ch: _Chain, t, i, z, var, kind, m) -> None:
         r = ch.update(t, i, z, var, self.cfg.gate_reset_s, self.cfg.reinit_after_s,
@@ -749,6 +756,15 @@ class PreFilter:
             f["n_abs_n_rpm2"] = sum(n * abs(n) for n in ns)
             if all(g - v[0] <= st["shaft_rpm"] for _, v in sh):
                 valid.update(("n_rpm", "n_abs_n_rpm2"))
+                if c.diff_thrust_steering and not self.rudder_seen:
+                    dt = diff_thrust(sh)
+                    if math.isfinite(dt):
+                        # the surge's steering-drag input (eq. 2.6 g1 delta^2) is the steering
+                        # input squared: hard differential puts a shaft astern, where a
+                        # propeller gives less thrust for its n|n| (a constant 0 would leave
+                        # the surge regressor a dead column)
+                        f["diff_thrust"], f["delta_sq_rad2"] = dt, dt * dt
+                        valid.update(("diff_thrust", "delta_sq_rad2"))
         w = self.held.get((Kind.WIND_REL, 0))
         if w is not None:
             f["wind_rel_speed_mps"], f["wind_rel_angle_rad"] = w[1]
@@ -796,7 +812,29 @@ class PreFilter:
             "events": self.health.snapshot(),
             "sources": self.sources.status(),
             "rudder": self.rudder_source,   # "sensor", "order" (steering-gear model) or "none"
+            "steering": ("rudder" if self.rudder_seen else
+                         "differential thrust" if "diff_thrust" in self._ever_valid else "none"),
         }
 
 
-__all__ = ["PreFilter", "PreFilterConfig"]
+def diff_thrust(shafts: list[tuple[int, tuple[float, tuple[float, ...]]]]) -> float:
+    """Differential thrust (ShipState.diff_thrust) of held shaft speeds ``(number, (t, (rpm,)))``
+    numbered as NMEA RPM (odd = stbd, even >= 2 = port, 0 = centre line):
+    ``(sum_port n|n| - sum_stbd n|n|) / sum n^2`` in [-1, 1], + = port faster = turning moment
+    to stbd (thrust ~ n|n|; docs/design.md sec. 2). The normalisation by the shafts' own
+    n^2 makes it independent of the rpm unit (shaft rpm over NMEA, a servo map's rpm over
+    MAVLink) and, at a steady speed where thrust balances a drag ~ U^2, a prime-I moment like
+    a rudder angle; 0 with every shaft stopped; nan without both a port and a stbd shaft."""
+    port = [v[1][0] for i, v in shafts if i >= 2 and i % 2 == 0]
+    stbd = [v[1][0] for i, v in shafts if i % 2 == 1]
+    if not (port and stbd):
+        return NAN
+    total = sum(v[1][0] * v[1][0] for _, v in shafts)
+    if not (math.isfinite(total) and total < 1e300):
+        return NAN
+    if total == 0.0:
+        return 0.0
+    return (sum(n * abs(n) for n in port) - sum(n * abs(n) for n in stbd)) / total
+
+
+__all__ = ["PreFilter", "PreFilterConfig", "diff_thrust"]

@@ -72,7 +72,10 @@ with a fast unstable mode about the present state (real part above ``usable_max_
 is not usable while it lasts.
 
 Twin rudders/shafts: ``ShipState.delta_rad``, ``delta_sq_rad2`` and ``n_abs_n_rpm2`` are already
-the superposed inputs (eq. 2.1, 2.2), so nothing else is needed here.
+the superposed inputs (eq. 2.1, 2.2), so nothing else is needed here. The lateral input column
+is the state's steering input ``ShipState.steer``: the effective rudder, or on a rudderless
+boat steered by two shafts their differential thrust (``diff_thrust``; the surge keeps the sum
+thrust ``n_abs_n_rpm2``). Same ELS, same model definition; the status says which.
 """
 
 from __future__ import annotations
@@ -264,7 +267,7 @@ class _Sample(NamedTuple):
     t_s: float
     U_mps: float
     x: tuple             # prime-I model states
-    delta_rad: float
+    delta_rad: float     # the steering input (ShipState.steer)
     u_mps: float
     v_mps: float         # nan: surge inputs missing (no surge step from this sample)
     r_radps: float
@@ -312,7 +315,8 @@ class Identifier:
         self.surge_names = st.surge_columns if cfg.surge == "nonlinear" else ()
         self.surge_est = MisoEstimator(len(self.surge_names), cfg.surge_els()) \
             if cfg.surge == "nonlinear" else None
-        self._need = {"u_mps", "r_radps", "delta_rad"}
+        self._need = {"u_mps", "r_radps"}     # and a steering input (ShipState.steer)
+        self.steering = ""                     # what the input column is: rudder | diff_thrust
         if "v" in self.states:
             self._need.add("v_mps")
         if "p" in self.states:
@@ -411,7 +415,7 @@ class Identifier:
     def _select_structure(self, state: ShipState) -> None:
         """Switch structure once the sensors have supported another one for
         ``structure_switch_LU`` (moves down when a sensor goes, up when it comes back)."""
-        if not (state.ok("u_mps", "r_radps", "delta_rad") and math.isfinite(state.t_s)):
+        if not (state.ok("u_mps", "r_radps") and state.steering and math.isfinite(state.t_s)):
             return
         kind, why = self._supported(state)
         if kind == self.cfg.model:
@@ -440,7 +444,13 @@ class Identifier:
         self.n_states += 1
         cfg = self.cfg
         vals = [getattr(state, n) for n in self._need_t]
-        if not state.ok(*self._need_t) or not all(map(math.isfinite, vals)) \
+        steering, d = state.steering, state.steer
+        if steering and steering != self.steering:
+            if self.steering:   # another kind of steering input: its estimates mean nothing here
+                self.restructure(cfg.model, f"steering input now {steering}")
+                cfg = self.cfg
+            self.steering = steering
+        if not state.ok(*self._need_t) or not steering or not all(map(math.isfinite, vals)) \
                 or not math.isfinite(state.t_s):
             self.n_invalid += 1
             self._prev = None        # never regress across a hole
@@ -460,8 +470,7 @@ class Identifier:
             xs["p"] = state.p_radps * L / U
             xs["phi"] = state.phi_rad
         if any(abs(xs[n]) > _ABSURD[n] for n in xs) or not math.isfinite(U) \
-                or U > 100.0 * cfg.u0_mps or not math.isfinite(state.delta_rad + 0.0) \
-                or abs(state.delta_rad) > math.pi:
+                or U > 100.0 * cfg.u0_mps or not math.isfinite(d + 0.0) or abs(d) > math.pi:
             self.n_absurd += 1
             self.n_invalid += 1
             self._prev = None
@@ -477,7 +486,7 @@ class Identifier:
         sv = (state.v_mps, state.delta_sq_rad2, state.n_abs_n_rpm2) if self._need_surge else ()
         surge_ok = bool(sv) and state.ok(*self._need_surge) and all(map(math.isfinite, sv))
         nan = math.nan
-        cur = _Sample(state.t_s, U, x_now, state.delta_rad, u, sv[0] if surge_ok else nan, r,
+        cur = _Sample(state.t_s, U, x_now, d, u, sv[0] if surge_ok else nan, r,
                       sv[1] if surge_ok else nan, sv[2] if surge_ok else nan, t_now)
         prev = self._prev
         self._prev = cur
@@ -493,7 +502,7 @@ class Identifier:
         ns, nt = len(self.states), len(self.terms)
         x = self._x
         x[:ns] = prev.x
-        x[ns] = prev.delta_rad if cfg.input_hold == "zoh" else 0.5 * (prev.delta_rad + state.delta_rad)
+        x[ns] = prev.delta_rad if cfg.input_hold == "zoh" else 0.5 * (prev.delta_rad + d)
         x[ns + 1: ns + 1 + nt] = prev.terms
         x[ns + 1 + nt] = 1.0
         dx = [x_now[j] - prev.x[j] for j in self._out_idx]
@@ -730,6 +739,8 @@ class Identifier:
         if usable and not conv:
             head = "usable (adapting)"
         head = f"{cfg.model} ({self.structure_reason}), {head}" if self.structure_reason != "configured" else head
+        if self.steering == "diff_thrust":
+            head += ", steering: differential thrust"
         status = f"{head} ({self.reason}); updates {self.n_updates}, invalid {self.n_invalid}" \
                  f", gaps {self.n_gaps}, resets {sum(e.n_resets for e in self.est)}, divergences {n_div}"
         for n, what in ((self.n_absurd, "absurd states"), (self.n_numeric, "numeric faults"),

@@ -35,6 +35,8 @@ log = logging.getLogger("companion.mavlink_in")
 FUNC_GROUND_STEERING, FUNC_THROTTLE, FUNC_THROTTLE_LEFT, FUNC_THROTTLE_RIGHT = 26, 70, 73, 74
 # the parameters the live companion reads (PARAM_REQUEST_READ) to learn how the boat steers
 SERVO_FUNCTION_PARAMS = tuple(f"SERVO{n}_FUNCTION" for n in range(1, 5))
+# a skid-steer boat's shaft numbers (NMEA RPM numbering: 1 = stbd, 2 = port)
+SKID_PORT_SHAFT, SKID_STBD_SHAFT = 2, 1
 
 
 @dataclass
@@ -51,8 +53,9 @@ class ServoMap:
       shaft speed.
     - ``"skid"``: a rudderless boat steered by differential thrust, ArduPilot's ThrottleLeft /
       ThrottleRight (functions 73 / 74 on ``left_channel`` / ``right_channel``, SERVO1 / SERVO3
-      by default): two reversible shaft speeds, port = shaft 0, stbd = shaft 1, +-``rpm_max``
-      at PWM max / min.
+      by default): two reversible shaft speeds numbered as NMEA RPM shafts, port = shaft 2,
+      stbd = shaft 1, +-``rpm_max`` at PWM max / min; the pre-filter forms their differential
+      thrust, the steering input (ShipState.diff_thrust).
     - ``"auto"`` (default): "rudder" until the autopilot's SERVOn_FUNCTION parameters
       (PARAM_VALUE, which the live companion asks for) show 73 and 74; then "skid" on those
       channels.
@@ -254,9 +257,10 @@ class MavlinkDecoder:
         out = []
         skid = self.skid_channels()
         if skid is not None:
-            # differential thrust: two reversible shaft orders, port (0) and stbd (1)
+            # differential thrust: two reversible shaft orders, numbered as NMEA RPM shafts
+            # (odd = stbd, even = port) so the pre-filter tells the sides apart by any source
             if self.cfg.use_servo_rpm:
-                for idx, ch in enumerate(skid):
+                for idx, ch in zip((SKID_PORT_SHAFT, SKID_STBD_SHAFT), skid):
                     pwm = getattr(msg, f"servo{ch}_raw", 0)
                     if pwm:
                         out.append(Measurement(t, Kind.SHAFT_RPM, (sm.rpm(pwm, reverse=True),), src, idx))

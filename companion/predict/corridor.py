@@ -230,6 +230,8 @@ def input_track(state, schedules: list[OrderSchedule], t_nodes: np.ndarray, pcfg
     sub-stepped at the model step so the rate limit acts as in the predictor."""
     n_rud = max(1, len(state.rudders_rad))
     d0 = state.delta_rad if math.isfinite(state.delta_rad) else 0.0
+    if state.steering == "diff_thrust":   # a rudderless boat: its differential thrust, held
+        d0 = state.diff_thrust
     o0 = state.delta_order_rad if (pcfg.follow_rudder_order and math.isfinite(state.delta_order_rad)) else math.nan
     lim = pcfg.rudder_limit_deg * DEG * n_rud
     tc = pcfg.rudder_servo_tc_s
@@ -857,7 +859,7 @@ class Corridor:
         def col(name, default=math.nan):
             return np.interp(tq, ts, np.array([getattr(s, name) if math.isfinite(getattr(s, name)) else default
                                                for s in hs]))
-        d = col("delta_rad", 0.0)
+        d = col("diff_thrust" if st0.steering == "diff_thrust" else "delta_rad", 0.0)
         dsq = col("delta_sq_rad2")
         if not np.all(np.isfinite(dsq)):
             dsq = d * d

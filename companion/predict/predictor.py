@@ -355,7 +355,7 @@ class Predictor:
         n_steps = max(1, int(round(c.horizon_s / h)))
         every = max(1, int(round(c.track_every_s / h)))
 
-        ok = state.ok("psi_rad", "r_radps", "delta_rad")
+        ok = state.ok("psi_rad", "r_radps") and bool(state.steering)
         u = state.u_mps
         if not math.isfinite(u) or not state.ok("u_mps"):
             u = current.surge_mps if (current is not None and math.isfinite(current.surge_mps)) else math.nan
@@ -372,7 +372,10 @@ class Predictor:
         phi = state.phi_rad if _finite_within(state.phi_rad, 0.5 * math.pi) else 0.0
         r = state.r_radps if _finite_within(state.r_radps, 10.0) else 0.0
         psi = _angle(state.psi_rad, 0.0)
-        delta = state.delta_rad if _finite_within(state.delta_rad, math.pi) else 0.0
+        # the steering input held (a rudder moved toward its order below; differential thrust
+        # as it is now, the shafts' own lag being short)
+        steer = state.steer
+        delta = steer if _finite_within(steer, math.pi) else 0.0
         n_rud = max(1, len(state.rudders_rad))
         dsq = state.delta_sq_rad2 if _finite_within(state.delta_sq_rad2, 40.0) else delta * delta / n_rud
         nabs = state.n_abs_n_rpm2 if math.isfinite(state.n_abs_n_rpm2) else 0.0
