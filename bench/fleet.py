@@ -158,7 +158,8 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
                 n_h, e_h, psi_h, _ = fk.fork().advance_held(h_steps)
                 model = pipe.model
                 # published = the identified model's path (a fall-back is flagged model_usable too)
-                rec = {"t": t, "pub": bool(p.model_usable) and p.model not in ("ctrv", "dr"), "dpsi": abs(math.degrees(psi_h[-1] - psi_h[0]))}
+                rec = {"t": t, "pub": bool(p.model_usable) and p.model not in ("ctrv", "dr"),
+                       "dpsi": abs(math.degrees(psi_h[-1] - psi_h[0]))}
                 for kind in PREDICTORS:
                     if kind == "model":
                         try:   # forced even while unusable: may diverge (counted, NaN)

@@ -108,7 +108,9 @@ class MavlinkConfig:
     servo: ServoMap = field(default_factory=ServoMap)
     use_servo_rudder: bool = True       # steering PWM as the rudder order
     use_servo_rpm: bool = True
-    rpm_shaft_index: tuple[int, ...] = (0,)   # RPM.rpm1 -> shaft 0 (add 1 for rpm2)
+    # RPM.rpm1 -> shaft 0 (add an index for rpm2); on a skid-steer boat the default means
+    # rpm1 = stbd (shaft 1), rpm2 = port (shaft 2), as the bridge's rover sends them
+    rpm_shaft_index: tuple[int, ...] = (0,)
     esc_shaft_index: tuple[int, ...] = (0,)   # ESC 0 -> shaft 0
     esc_rpm_divisor: float = 1.0              # eRPM -> shaft rpm (pole pairs x gear)
     health: HealthConfig | None = None
@@ -278,7 +280,10 @@ class MavlinkDecoder:
 
     def _RPM(self, msg, t, src):
         out = []
-        for val, idx in zip((msg.rpm1, msg.rpm2), self.cfg.rpm_shaft_index):
+        index = self.cfg.rpm_shaft_index
+        if index == (0,) and self.skid_channels() is not None:
+            index = (SKID_STBD_SHAFT, SKID_PORT_SHAFT)   # skid steer: rpm1 stbd, rpm2 port
+        for val, idx in zip((msg.rpm1, msg.rpm2), index):
             if val >= 0.0:  # ArduPilot reports -1 for an unhealthy sensor
                 out.append(Measurement(t, Kind.SHAFT_RPM, (float(val),), src, idx))
         return out
