@@ -100,3 +100,73 @@ def test_mavlink_skid_steer_servo_outputs_and_rpm_give_both_shafts():
            for k in range(11) for i in (1, 2)]
     pf, states = _states(bad, 1.0)
     assert not states[-1].ok("diff_thrust") and pf.rejected.get(Kind.SHAFT_RPM, 0) > 0
+
+
+def _otter_run(scenario: str, duration_units: float = 30.0, every_units: float = 0.75):
+    """The simulated Otter through noise-free measurements at 20 Hz (gyro, roll, two-axis log,
+    GPS, the two shaft speeds), the pre-filter, identification and prediction with the default
+    settings and only L, U0; at each scored instant after 12 L/U0 the model and the
+    constant-turn-rate arc from the same state against the held-order truth (4.8 L/U0).
+    Returns (model errors, arc errors) at the horizon (m), the identifier and the last state."""
+    import dataclasses
+
+    from companion.core.scale import ShipScale
+    from companion.ident.identify import IdentConfig, Identifier
+    from companion.predict.predictor import PredictConfig, Predictor
+    from sim_bridge.sim.manoeuvres import get_scenario
+    from sim_bridge.sim.simulator import SimConfig, Simulator
+
+    sim = Simulator(SimConfig(ship="otter"), None)
+    sp = sim.ship
+    T, L, U0 = sp.time_s, sp.length_m, sp.u0_mps
+    sim = Simulator(SimConfig(ship="otter"), get_scenario(scenario, T))
+    pf = PreFilter(PreFilterConfig(origin_lat_deg=sim.truth.lat_deg, origin_lon_deg=sim.truth.lon_deg),
+                   ShipScale(L, U0))
+    ident = Identifier(IdentConfig(length_m=L, u0_mps=U0, h_s=pf.h_s))
+    horizon = 4.8 * T
+    pred = Predictor(PredictConfig(horizon_s=horizon, track_every_s=horizon / 48, length_m=L, u0_mps=U0))
+    every = int(round(pf.h_s / sim.h))
+    n_h = int(round(horizon / sim.h))
+    score_every = int(round(every_units * T / sim.h))
+    errs: dict[str, list[float]] = {"model": [], "ctrv": []}
+    s = None
+    for k in range(int(round(duration_units * T / sim.h)) + 1):
+        tr = sim.truth
+        t = tr.t_s
+        if True:
+            for m in (Measurement(t, Kind.HEADING, (tr.psi_rad % (2 * math.pi),), "nmea0:HDT"),
+                      Measurement(t, Kind.YAW_RATE, (tr.r_radps,), "nmea0:ROT"),
+                      Measurement(t, Kind.ROLL, (tr.phi_rad,), "nmea0:XDR"),
+                      Measurement(t, Kind.V_WATER_BODY, (tr.u_mps, tr.v_mps), "nmea0:VBW"),
+                      Measurement(t, Kind.POSITION, (tr.lat_deg, tr.lon_deg), "nmea0:GGA"),
+                      Measurement(t, Kind.V_GROUND_NED, (tr.vn_mps, tr.ve_mps), "nmea0:VTG"),
+                      Measurement(t, Kind.SHAFT_RPM, (tr.n_rpm,), "nmea0:RPM", 1),     # stbd
+                      Measurement(t, Kind.SHAFT_RPM, (tr.n2_rpm,), "nmea0:RPM", 2)):   # port
+                pf.add(m)
+            for s in pf.poll(t):
+                ident.update(s)
+                pred.observe(s)
+            if t >= 12.0 * T and k % score_every == 0 and k % every == 0 and s is not None:
+                model = dataclasses.replace(ident.snapshot(), usable=True)
+                north, east, _, _ = sim.fork().advance_held(n_h)
+                for kind in errs:
+                    end = pred.predict(s, model, None, predictor=kind).ne_m[-1]
+                    errs[kind].append(math.hypot(end[0] - (north[-1] - north[0]),
+                                                 end[1] - (east[-1] - east[0])))
+        sim.step()
+    return errs["model"], errs["ctrv"], ident, s
+
+
+def test_otter_identified_on_differential_thrust_beats_the_turn_rate_arc():
+    """Zig-zag 10/10 by differential thrust (the Otter has no rudder): the model identified
+    with the differential thrust as its steering input predicts the held-order path better
+    than the constant-turn-rate arc from the same states."""
+    import numpy as np
+
+    model, arc, ident, s = _otter_run("zigzag10")
+    assert s.steering == "diff_thrust" and ident.steering == "diff_thrust"
+    assert "steering: differential thrust" in ident.snapshot().status
+    assert ident.n_updates > 100 and len(model) >= 20
+    assert np.all(np.isfinite(model))
+    m, c = float(np.median(model)), float(np.median(arc))
+    assert m < 0.8 * c, (m, c)
