@@ -86,11 +86,21 @@ def test_mavlink_skid_steer_servo_outputs_and_rpm_give_both_shafts():
     pw = [0] * 16
     pw[0], pw[2] = 1750, 1375            # left (port) +80 rpm, right (stbd) -40 rpm
     out = _decode(dec, mav.servo_output_raw_encode(0, 0, *pw))
-    assert [(m.kind, m.index) for m in out] == [(Kind.SHAFT_RPM, 2), (Kind.SHAFT_RPM, 1)]
-    assert [m.values[0] for m in out] == pytest.approx([80.0, -40.0])
+    # the servo outputs are the ESCs' orders, and the shaft speeds while nothing reports those
+    assert [(m.kind, m.index) for m in out] == [(Kind.SHAFT_RPM, 2), (Kind.SHAFT_ORDER, 2),
+                                                (Kind.SHAFT_RPM, 1), (Kind.SHAFT_ORDER, 1)]
+    assert [m.values[0] for m in out] == pytest.approx([80.0, 80.0, -40.0, -40.0])
     ms = [m._replace(t_s=0.1 * k) for k in range(11) for m in out]
     _, states = _states(ms, 1.0)
-    assert states[-1].diff_thrust == pytest.approx((6400.0 + 1600.0) / (6400.0 + 1600.0))
+    want = (6400.0 + 1600.0) / (6400.0 + 1600.0)
+    assert states[-1].diff_thrust == pytest.approx(want) and states[-1].diff_thrust_order == pytest.approx(want)
+    assert states[-1].n_order_rpm == pytest.approx(20.0)
+    # with the actual speeds from the RPM message (ranked first), the order stays the servos'
+    rpm_ms = [Measurement(0.1 * k, Kind.SHAFT_RPM, (n,), "mav:RPM", i) for k in range(11)
+              for i, n in ((1, 10.0), (2, 30.0))]
+    _, states = _states(sorted(ms + rpm_ms, key=lambda m: m.t_s), 1.0)
+    assert states[-1].diff_thrust == pytest.approx((900.0 - 100.0) / 1000.0)
+    assert states[-1].diff_thrust_order == pytest.approx(want)
     rpm = _decode(dec, mav.rpm_encode(690.0, 710.0))
     assert [(m.index, m.values[0]) for m in rpm] == [(1, 690.0), (2, 710.0)]
     # a rudder boat keeps rpm1 on shaft 0
@@ -170,3 +180,14 @@ def test_otter_identified_on_differential_thrust_beats_the_turn_rate_arc():
     assert np.all(np.isfinite(model))
     m, c = float(np.median(model)), float(np.median(arc))
     assert m < 0.8 * c, (m, c)
+
+
+def test_nmea_prc_rpm_demand_is_the_shaft_order():
+    """PRC (propulsion remote control status): the RPM demand of a shaft (mode R) is its
+    order; a per-cent demand is not an rpm and is not used."""
+    p = NmeaParser()
+    ms = p.parse(sentence("II", "PRC", ["50.0", "A", "650.5", "R", "", "V", "B", "2"]), 1.0)
+    assert [(m.kind, m.index, m.values[0]) for m in ms] == [(Kind.SHAFT_ORDER, 2, 650.5)]
+    assert p.parse(sentence("II", "PRC", ["50.0", "A", "60.0", "P", "", "V", "B", "1"]), 1.0) == []
+    assert p.parse(sentence("II", "PRC", ["50.0", "A", "60.0", "V", "", "V", "B", "1"]), 1.0) == []
+    assert p.parse(sentence("II", "PRC", ["50.0", "A", "1e9", "R", "", "V", "B", "1"]), 1.0) == []

@@ -117,6 +117,7 @@ def test_servo_map_rudder_and_skid_steering():
         _decode(dec, _param(mav, name, v))
     assert dec.steering_mode == "skid"
     out = _decode(dec, _servo_msg(mav, 1750, 1250))   # port ahead, stbd astern: turning to stbd
+    out = [m for m in out if m.kind == Kind.SHAFT_RPM]   # (and the same as SHAFT_ORDER)
     assert [(m.kind, m.index) for m in out] == [(Kind.SHAFT_RPM, 2), (Kind.SHAFT_RPM, 1)]  # NMEA numbers
     assert [m.value for m in out] == pytest.approx([80.0, -80.0])
     # configured, no parameters needed; other channels
@@ -124,7 +125,7 @@ def test_servo_map_rudder_and_skid_steering():
     pw = [0] * 16
     pw[1], pw[3] = 1000, 2000
     out = _decode(dec2, mav.servo_output_raw_encode(0, 0, *pw))
-    assert [m.value for m in out] == pytest.approx([-160.0, 160.0])
+    assert [m.value for m in out if m.kind == Kind.SHAFT_RPM] == pytest.approx([-160.0, 160.0])
     # "rudder" ignores the parameters
     dec3 = MavlinkDecoder(MavlinkConfig(servo=ServoMap(steering="rudder")))
     for name, v in (("SERVO1_FUNCTION", 73), ("SERVO3_FUNCTION", 74)):

@@ -42,6 +42,10 @@ def run_trial(cfg, args) -> int:
         print(f"{prog}: the identified model is not usable at t = {s.t_s:.1f} s ({model.status.split(';')[0]}); "
               "try a later --at or a longer log", file=sys.stderr)
         return 2
+    if s.steering == "diff_thrust" and args.rudder is not None:
+        print(f"{prog}: this vessel steers by differential thrust, it has no rudder to order; give --rpm "
+              "(a differential-thrust trial order is not offered yet)", file=sys.stderr)
+        return 2
     reqs = []
     if args.rudder is not None or args.rpm is not None:
         reqs.append(TrialRequest.single(args.rudder if args.rudder is not None else math.nan,
@@ -53,7 +57,8 @@ def run_trial(cfg, args) -> int:
         print(f"{prog}: no trial path at t = {s.t_s:.1f} s (heading or position not valid)", file=sys.stderr)
         return 2
     print(f"trial from t = {s.t_s:.1f} s: heading {math.degrees(s.psi_rad) % 360:.1f} deg, "
-          f"speed {s.u_mps:.2f} m/s, rudder {math.degrees(s.delta_rad):.1f} deg")
+          f"speed {s.u_mps:.2f} m/s, " + (f"differential thrust {s.diff_thrust:+.2f}" if s.steering == "diff_thrust"
+                                            else f"rudder {math.degrees(s.delta_rad):.1f} deg"))
     print(f"{'trial':24s} {'end N m':>9s} {'end E m':>9s} {'end hdg':>8s} {'roll P':>7s} {'roll S':>7s} "
           f"{'along +-m':>9s} {'cross +-m':>9s}")
     for p in preds:

@@ -24,6 +24,7 @@ class Kind:
     RUDDER = "rudder"              # (delta_rad,) index = rudder number (0 = stbd/single, 1 = port)
     RUDDER_ORDER = "rudder_order"  # (delta_c_rad,) index as RUDDER
     SHAFT_RPM = "shaft_rpm"        # (n_rpm,) index = shaft number
+    SHAFT_ORDER = "shaft_order"    # (n_c_rpm,) ordered shaft speed (PRC, a skid-steer servo), index as SHAFT_RPM
     POSITION = "position"          # (lat_deg, lon_deg)
     V_GROUND_NED = "v_ground_ned"  # (vn_mps, ve_mps)
     SOG_COG = "sog_cog"            # (sog_mps, cog_rad)
@@ -35,7 +36,7 @@ class Kind:
     WIND_TRUE = "wind_true"        # (speed_mps, angle_rad) theoretical wind relative to bow
     UTC = "utc"                    # (unix_s,) the sensor's own clock (RMC/ZDA/GGA+date, GPS)
 
-    ALL = (HEADING, YAW_RATE, ROLL, ROLL_RATE, PITCH, RUDDER, RUDDER_ORDER, SHAFT_RPM,
+    ALL = (HEADING, YAW_RATE, ROLL, ROLL_RATE, PITCH, RUDDER, RUDDER_ORDER, SHAFT_RPM, SHAFT_ORDER,
            POSITION, V_GROUND_NED, SOG_COG, V_WATER_BODY, V_GROUND_BODY, WATER_SPEED,
            CURRENT, WIND_REL, WIND_TRUE, UTC)
 

@@ -37,6 +37,7 @@ class ShipState:
     # in [-1, 1]: (sum_port n|n| - sum_stbd n|n|) / sum n^2, + = port faster = yaw moment to
     # stbd; valid only on a vessel with port and stbd shafts and no rudder (``steer``)
     diff_thrust: float = NAN
+    diff_thrust_order: float = NAN  # the same of the shaft orders (PRC, skid-steer servos), if known
     rudders_rad: tuple[float, ...] = ()
     shafts_rpm: tuple[float, ...] = ()
     delta_order_rad: float = NAN    # ordered (commanded) effective rudder, if known (ROR / autopilot)

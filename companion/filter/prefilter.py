@@ -106,7 +106,7 @@ class PreFilterConfig:
     # a sensor property (its output interval), not scaled
     stale_s: dict[str, float] = field(default_factory=lambda: {
         "heading": 1.5, "yaw_rate": 1.5, "roll": 1.5, "roll_rate": 1.5, "rudder": 1.5,
-        "rudder_order": 5.0, "shaft_rpm": 3.5, "position": 1.9, "v_ground_ned": 1.9,
+        "rudder_order": 5.0, "shaft_rpm": 3.5, "shaft_order": 5.0, "position": 1.9, "v_ground_ned": 1.9,
         "sog_cog": 1.9, "u": 3.5, "v": 3.5, "wind_rel": 5.0, "current": 5.0})
     # measurement noise: sensor properties (absolute)
     heading_std_rad: float = 0.12 * DEG  # 0.1 deg gyro noise + 0.1 deg quantisation
@@ -590,7 +590,7 @@ class PreFilter:
             if abs(vals[0]) > c.max_rudder_rad:
                 return self._range(m)
             self._hold(m, (kind, m.index))
-        elif kind == Kind.SHAFT_RPM:
+        elif kind in (Kind.SHAFT_RPM, Kind.SHAFT_ORDER):
             if abs(vals[0]) > c.max_rpm:
                 return self._range(m)
             self._hold(m, (kind, m.index))
@@ -645,7 +645,7 @@ class PreFilter:
         if self.sources.offer(key, m.kind, m.source, m.t_s):
             self.held[key] = (m.t_s, m.values)
             self._count(self.accepted, m.kind)
-            if key[0] != Kind.SHAFT_RPM:
+            if key[0] in (Kind.RUDDER, Kind.RUDDER_ORDER):
                 self.rudder_seen = True
 
     def _chain(self, ch: _Chain, t, i, z, var, kind, m) -> None:
@@ -765,6 +765,15 @@ class PreFilter:
                         # the surge regressor a dead column)
                         f["diff_thrust"], f["delta_sq_rad2"] = dt, dt * dt
                         valid.update(("diff_thrust", "delta_sq_rad2"))
+        sho = sorted((k[1], v) for k, v in self.held.items() if k[0] == Kind.SHAFT_ORDER)
+        if sho and all(g - v[0] <= st["shaft_order"] for _, v in sho):
+            f["n_order_rpm"] = sum(v[1][0] for _, v in sho) / len(sho)
+            valid.add("n_order_rpm")
+            if "diff_thrust" in valid:
+                dto = diff_thrust(sho)
+                if math.isfinite(dto):
+                    f["diff_thrust_order"] = dto
+                    valid.add("diff_thrust_order")
         w = self.held.get((Kind.WIND_REL, 0))
         if w is not None:
             f["wind_rel_speed_mps"], f["wind_rel_angle_rad"] = w[1]

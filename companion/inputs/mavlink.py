@@ -265,7 +265,11 @@ class MavlinkDecoder:
                 for idx, ch in zip((SKID_PORT_SHAFT, SKID_STBD_SHAFT), skid):
                     pwm = getattr(msg, f"servo{ch}_raw", 0)
                     if pwm:
-                        out.append(Measurement(t, Kind.SHAFT_RPM, (sm.rpm(pwm, reverse=True),), src, idx))
+                        # the order the ESC is given; also the shaft speed where no ESC
+                        # telemetry or RPM sensor reports the actual one (ranked after them)
+                        n_c = sm.rpm(pwm, reverse=True)
+                        out.append(Measurement(t, Kind.SHAFT_RPM, (n_c,), src, idx))
+                        out.append(Measurement(t, Kind.SHAFT_ORDER, (n_c,), src, idx))
             return out
         if self.cfg.use_servo_rudder:
             pwm = getattr(msg, f"servo{sm.steering_channel}_raw", 0)

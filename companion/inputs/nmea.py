@@ -123,7 +123,7 @@ class NmeaParser:
         self._handlers = {
             "HDT": self._hdt, "THS": self._ths, "HDG": self._hdg, "HDM": self._hdm,
             "ROT": self._rot, "XDR": self._xdr, "HRM": self._hrm, "RSA": self._rsa,
-            "ROR": self._ror, "RPM": self._rpm, "GGA": self._gga, "RMC": self._rmc,
+            "ROR": self._ror, "RPM": self._rpm, "PRC": self._prc, "GGA": self._gga, "RMC": self._rmc,
             "VTG": self._vtg, "GLL": self._gll, "VBW": self._vbw, "VHW": self._vhw,
             "VDR": self._vdr, "MWV": self._mwv, "ZDA": self._zda,
         }
@@ -366,6 +366,27 @@ class NmeaParser:
         if abs(rpm) > 20000.0 or not 0 <= num <= 9:
             return self._reject("out_of_range", t, line)
         return [Measurement(t, Kind.SHAFT_RPM, (rpm,), src, num)]
+
+    def _prc(self, f, t, src, line):
+        """PRC, propulsion remote control status (IEC 61162-1): the RPM demand (field 3) of
+        shaft field 8 (numbered as RPM) when its mode (field 4) is R, rpm; a demand in per
+        cent of an rpm the companion does not know (P) or invalid (V) is not used."""
+        mode = self._field(f, 4)
+        if mode != "R":
+            if mode == "P":
+                self.health.counts["ignored:prc_percent"] += 1
+                return None
+            return self._reject("status_invalid", t, line)
+        rpm = _num(self._field(f, 3))
+        try:
+            num = int(self._field(f, 8) or "0")
+        except ValueError:
+            return self._reject("bad_field", t, line)
+        if math.isnan(rpm):
+            return self._reject("empty_field", t, line)
+        if abs(rpm) > 20000.0 or not 0 <= num <= 99:
+            return self._reject("out_of_range", t, line)
+        return [Measurement(t, Kind.SHAFT_ORDER, (rpm,), src, num)]
 
     # -- position, velocity, clock -----------------------------------------------------------
     def _fix(self, t, src, lat, lon, line):

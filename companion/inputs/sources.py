@@ -26,6 +26,7 @@ DEFAULT_TYPE_PRIORITY: dict[str, tuple[str, ...]] = {
     "rudder": ("RSA", "XDR"),
     "rudder_order": ("ROR", "SERVO_OUTPUT_RAW"),
     "shaft_rpm": ("RPM", "ESC_TELEMETRY_1_TO_4", "SERVO_OUTPUT_RAW"),
+    "shaft_order": ("PRC", "SERVO_OUTPUT_RAW"),
     "position": ("GGA", "RMC", "GLL", "GLOBAL_POSITION_INT", "GPS_RAW_INT"),
     "v_ground_ned": ("GLOBAL_POSITION_INT",),
     "sog_cog": ("RMC", "VTG", "GPS_RAW_INT", "VFR_HUD"),

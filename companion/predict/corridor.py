@@ -230,8 +230,10 @@ def input_track(state, schedules: list[OrderSchedule], t_nodes: np.ndarray, pcfg
     sub-stepped at the model step so the rate limit acts as in the predictor."""
     n_rud = max(1, len(state.rudders_rad))
     d0 = state.delta_rad if math.isfinite(state.delta_rad) else 0.0
-    if state.steering == "diff_thrust":   # a rudderless boat: its differential thrust, held
-        d0 = state.diff_thrust
+    s0 = state.delta_sq_rad2
+    if state.steering == "diff_thrust":   # a rudderless boat: its differential thrust (order), held
+        d0 = state.diff_thrust_order if state.ok("diff_thrust_order") else state.diff_thrust
+        s0 = d0 * d0
     o0 = state.delta_order_rad if (pcfg.follow_rudder_order and math.isfinite(state.delta_order_rad)) else math.nan
     lim = pcfg.rudder_limit_deg * DEG * n_rud
     tc = pcfg.rudder_servo_tc_s
@@ -276,7 +278,7 @@ def input_track(state, schedules: list[OrderSchedule], t_nodes: np.ndarray, pcfg
                 t = t_end
             D[j, k] = delta
             # sum of squares of equal rudders (eq. 2.1) once the rudder moves, else as measured
-            S[j, k] = state.delta_sq_rad2 if (not math.isfinite(order) and math.isfinite(state.delta_sq_rad2)) \
+            S[j, k] = s0 if (not math.isfinite(order) and math.isfinite(s0)) \
                 else delta * delta / n_rud
             if math.isfinite(nper) and math.isfinite(n_cur):
                 NN[j, k] = nper * n_cur * abs(n_cur)

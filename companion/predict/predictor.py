@@ -374,10 +374,13 @@ class Predictor:
         psi = _angle(state.psi_rad, 0.0)
         # the steering input held (a rudder moved toward its order below; differential thrust
         # as it is now, the shafts' own lag being short)
-        steer = state.steer
+        steer, steer_sq = state.steer, state.delta_sq_rad2
+        if state.steering == "diff_thrust" and state.ok("diff_thrust_order"):
+            steer = state.diff_thrust_order   # the shafts reach their order within ~1 s: hold it
+            steer_sq = steer * steer
         delta = steer if _finite_within(steer, math.pi) else 0.0
         n_rud = max(1, len(state.rudders_rad))
-        dsq = state.delta_sq_rad2 if _finite_within(state.delta_sq_rad2, 40.0) else delta * delta / n_rud
+        dsq = steer_sq if _finite_within(steer_sq, 40.0) else delta * delta / n_rud
         nabs = state.n_abs_n_rpm2 if math.isfinite(state.n_abs_n_rpm2) else 0.0
         roll_lim, speed_lim, r_lim = self.envelope.bounds(phi, math.hypot(u, v))
         if not (abs(u) <= speed_lim and abs(v) <= speed_lim):

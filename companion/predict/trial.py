@@ -68,7 +68,11 @@ def standard_trials(rudder_limit_deg: float, at_s: float = 0.0) -> list[TrialReq
 def run_trials(stage, state, model, ident, current, rudder_rate_radps: float,
                requests: list[TrialRequest]) -> list[Prediction]:
     """One Prediction per request (``trial`` = its label), with corridor; [] when there is
-    no usable model or the start state lacks heading/position."""
+    no usable model or the start state lacks heading/position. A boat steered by differential
+    thrust (``state.steering``) has no rudder to order: its trials with a rudder order are
+    left out (engine orders only; a differential-thrust order is not offered yet)."""
+    if state.steering == "diff_thrust":
+        requests = [r for r in requests if not any(math.isfinite(s[1]) for s in r.steps)]
     if not requests or model is None or not getattr(model, "usable", False) \
             or not state.ok("psi_rad", "lat_deg", "lon_deg"):
         return []
