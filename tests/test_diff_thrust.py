@@ -191,3 +191,60 @@ def test_nmea_prc_rpm_demand_is_the_shaft_order():
     assert p.parse(sentence("II", "PRC", ["50.0", "A", "60.0", "P", "", "V", "B", "1"]), 1.0) == []
     assert p.parse(sentence("II", "PRC", ["50.0", "A", "60.0", "V", "", "V", "B", "1"]), 1.0) == []
     assert p.parse(sentence("II", "PRC", ["50.0", "A", "1e9", "R", "", "V", "B", "1"]), 1.0) == []
+
+
+def test_bridge_otter_outputs_carry_both_shafts():
+    """The bridge's Otter (ArduPilot-boat instruments: compass, 1 Hz GNSS, ESC shaft speeds)
+    sends an RPM sentence per shaft (1 = stbd, 2 = port) and, as a skid-steer Rover, its
+    ThrottleLeft / ThrottleRight orders in SERVO_OUTPUT_RAW and both shaft speeds in RPM; the
+    companion's steering input from either follows the truth's differential thrust."""
+    from companion.app.config import Config, ShipConfig
+    from companion.core.events import StateEvent
+    from companion.engine.pipeline import Pipeline
+    from sim_bridge.io.bridge import nmea_sentences
+    from sim_bridge.io.rover_mavlink import RoverConfig, RoverEmulator, skid_mix
+    from sim_bridge.io.sensors import SensorConfig, SensorSuite
+    from sim_bridge.sim.manoeuvres import get_scenario
+    from sim_bridge.sim.simulator import SimConfig, Simulator
+
+    sp = Simulator(SimConfig(ship="otter"), None).ship
+    T = sp.time_s
+    sens = SensorConfig.for_ship(sp, noise=False)
+    assert {"heading", "gps", "rpm"} <= set(sens.specs) and "rudder" not in sens.specs
+    assert sens.specs["gps"].rate_hz == 1.0
+    sim = Simulator(SimConfig(ship="otter"), get_scenario("zigzag20", T))
+    truth = {}
+    lines = nmea_sentences(sim, 10 * T, sensors=SensorSuite(sens))
+    sim2 = Simulator(SimConfig(ship="otter"), get_scenario("zigzag20", T))
+    for s in sim2.run(10 * T):
+        truth[round(s.t_s, 2)] = s
+    rpm = [ln for _, ln in lines if ln[3:6] == "RPM"]
+    assert {ln.split(",")[2] for ln in rpm} == {"1", "2"}
+    cfg = Config()
+    cfg.ship = ShipConfig(name="otter", length_m=sp.length_m, u0_mps=sp.u0_mps, shafts=2)
+    pipe = Pipeline(cfg)
+    states = [e.state for t, ln in lines for e in pipe.feed_nmea(ln, t) if isinstance(e, StateEvent)]
+    checked = 0
+    for s in states[10:]:
+        tr = truth.get(round(s.t_s, 2))
+        if tr is None:
+            continue
+        want = (_nn(tr.n2_rpm) - _nn(tr.n_rpm)) / (tr.n2_rpm ** 2 + tr.n_rpm ** 2)
+        assert s.steering == "diff_thrust"
+        assert abs(s.diff_thrust - want) < 0.15        # ESC readings 5 Hz: up to 0.2 s old
+        if abs(want) > 0.5:
+            assert s.diff_thrust * want > 0
+            checked += 1
+    assert checked > 20
+    assert pipe.prefilter.status()["steering"] == "differential thrust"
+    # MAVLink: the servo outputs are the orders (the skid-steer mix of the truth's orders)
+    emu = RoverEmulator(RoverConfig(skid_steer=True, steer_full_deg=sp.rudder_limit_deg, rpm_full=sp.n_max_rpm))
+    dec = MavlinkDecoder(MavlinkConfig(servo=ServoMap(steering="skid", rpm_max=sp.n_max_rpm)))
+    for s in list(truth.values())[:: 40]:
+        port, stbd = skid_mix(s.delta_c_rad, s.n_c_rpm, sp.rudder_limit_deg, sp.n_max_rpm)
+        ms = _decode(dec, emu.message("SERVO_OUTPUT_RAW", s))
+        orders = {m.index: m.values[0] for m in ms if m.kind == Kind.SHAFT_ORDER}
+        assert orders[2] == pytest.approx(port, abs=sp.n_max_rpm / 500 + 1e-9)
+        assert orders[1] == pytest.approx(stbd, abs=sp.n_max_rpm / 500 + 1e-9)
+        got = {m.index: m.values[0] for m in _decode(dec, emu.message("RPM", s))}
+        assert got == {1: pytest.approx(s.n_rpm, abs=1e-3), 2: pytest.approx(s.n2_rpm, abs=1e-3)}
