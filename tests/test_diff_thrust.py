@@ -215,6 +215,10 @@ def test_bridge_otter_outputs_carry_both_shafts():
     sim = Simulator(SimConfig(ship="otter"), get_scenario("zigzag20", T))
     truth = {}
     lines = nmea_sentences(sim, 10 * T, sensors=SensorSuite(sens))
+    # by default the ship's own (noisy) instruments: no rudder sensor on a rudderless boat
+    default = [ln for _, ln in nmea_sentences(Simulator(SimConfig(ship="otter"), get_scenario("zigzag20", T)), T)]
+    assert not any(ln[3:6] in ("RSA", "ROR") for ln in default)
+    assert {ln.split(",")[2] for ln in default if ln[3:6] == "RPM"} == {"1", "2"}
     sim2 = Simulator(SimConfig(ship="otter"), get_scenario("zigzag20", T))
     for s in sim2.run(10 * T):
         truth[round(s.t_s, 2)] = s

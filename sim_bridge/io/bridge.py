@@ -104,8 +104,11 @@ class Bridge:
 def nmea_sentences(sim, duration_s: float, start_epoch_s: float = DEFAULT_START_EPOCH,
                    sensors: SensorSuite | None = None) -> list[tuple[float, str]]:
     """(simulation time s, sentence without CR LF) of the ship's NMEA instruments for
-    ``duration_s``: the bridge offline, for tests and benches that feed the companion."""
-    bridge = Bridge(sim, sensors or SensorSuite(), NmeaRenderer(), None, Faults(), start_epoch_s=start_epoch_s)
+    ``duration_s``: the bridge offline, for tests and benches that feed the companion. The
+    instruments default to the ship's own (``SensorConfig.for_ship``: a rudderless boat has
+    no rudder sensor)."""
+    sensors = sensors or SensorSuite(SensorConfig.for_ship(sim.ship))
+    bridge = Bridge(sim, sensors, NmeaRenderer(), None, Faults(), start_epoch_s=start_epoch_s)
     out = []
     while bridge.t_s < duration_s:
         out += [(o.t_s, o.data.rstrip(b"\r\n").decode("ascii")) for o in bridge.step()]
