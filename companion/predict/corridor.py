@@ -81,7 +81,7 @@ class CorridorConfig:
     calib_bucket_s: float = 10.0    # offsets grouped in buckets this wide
     calib_window: int = 120         # last N hindcasts per bucket (5 min)
     calib_min: int = 24             # fewer: the bucket is young (1 min of hindcasts)
-    young_inflation: float = 3.0    # factor of a young bucket (at least)
+    young_inflation: float = 1.5    # factor of a young bucket (at least)
     inflation_min: float = 0.25
     inflation_max: float = 50.0
     # max-roll spread = ensemble spread (+) roll sensor / identified roll-bias uncertainty (+)
