@@ -39,7 +39,8 @@ class Pipeline:
         self.cfg = cfg
         ship = cfg.ship
         ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
-                                        h_s=1.0 / cfg.prefilter.rate_hz)
+                                        h_s=1.0 / cfg.prefilter.rate_hz,
+                                        roll_noise_rad=cfg.prefilter.roll_std_rad)
         scale = ShipScale(ship.length_m, ship.u0_mps)  # settings in the ship's units (docs/design.md 3b)
         self.nmea = NmeaParser(cfg.nmea_in)
         self.mavlink = MavlinkDecoder(cfg.mavlink_in)

@@ -187,6 +187,19 @@ class IdentConfig:
     usable_max_growth_1ps: float | None = None  # a mode growing faster than this is not usable; containership 0.01 1/s
     usable_dwell_LU: float = 10.0    # at most one skill-driven usable/not-usable change per this many L/U0
     structure_switch_LU: float = 4.0  # the sensors support another structure for this long (L/U0) -> switch
+    # Roll excitation (``RollExcitation``): the roll rows are identified only while the roll
+    # angle's RMS about its slow mean is this many times the roll sensor's noise; below
+    # roll_off_snr the model runs without roll (a roll signal at the noise level identifies
+    # spurious modes and biases). 10 sigma keeps the errors-in-variables bias of the roll
+    # regressors (sigma^2 / var phi, module docstring) near 1 %; 3 sigma is where it is 10 %.
+    roll_noise_rad: float = math.radians(0.02)  # the roll sensor's noise (pipeline: prefilter.roll_std_rad)
+    roll_on_snr: float = 10.0
+    roll_off_snr: float = 3.0
+    # Physical bounds kept inside the regression (parameter projection, ``_project``): each
+    # bias term explains at most a rudder and a roll sensor bias of this size; 0 = unbounded
+    bias_max_deg: float = 5.0
+    # the cross-flow drag terms |v|v (sway) and |r|r (yaw) only ever damp (coefficient <= 0)
+    dissipative_terms: bool = True
 
     def __post_init__(self) -> None:
         if self.model not in STRUCTURES:
@@ -261,6 +274,49 @@ class IdentConfig:
                          n_ref_rpm=self.n_ref_rpm, roll_row=self.roll_row)
 
 
+class RollExcitation:
+    """Is the roll motion excited enough to identify the roll rows? The RMS of the roll angle
+    about its slow mean (a list or a sensor bias is no excitation), exponentially weighted
+    over ``memory_s`` (the structure switch time), against the sensor noise ``noise_rad``, with
+    hysteresis: on above ``on_snr`` x noise, off below ``off_snr`` x noise. The slow mean has
+    ``slow_s`` memory (the usability dwell), so a steady turn's heel counts as excitation for
+    that long. Scale-free: angles are angles, the memories are in L/U0."""
+
+    def __init__(self, noise_rad: float, on_snr: float, off_snr: float, memory_s: float,
+                 slow_s: float) -> None:
+        self.noise_rad, self.on_snr, self.off_snr = noise_rad, on_snr, off_snr
+        self.memory_s, self.slow_s = memory_s, max(slow_s, memory_s)
+        self.mean = math.nan
+        self.ms = 0.0
+        self.t_s = math.nan
+        self.seen_s = 0.0        # how long roll has been measured (the RMS is not known before memory_s)
+        self.excited = False
+
+    @property
+    def rms_rad(self) -> float:
+        return math.sqrt(self.ms)
+
+    def add(self, t_s: float, phi_rad: float) -> bool:
+        dt = t_s - self.t_s if math.isfinite(self.t_s) else 0.0
+        self.t_s = t_s
+        if not math.isfinite(self.mean) or not 0.0 <= dt <= self.memory_s:
+            self.mean, self.ms, self.seen_s = phi_rad, 0.0, 0.0   # first sample, or after a long gap
+        else:
+            self.seen_s += dt
+            self.mean += min(1.0, dt / self.slow_s) * (phi_rad - self.mean)
+            self.ms += min(1.0, dt / self.memory_s) * ((phi_rad - self.mean) ** 2 - self.ms)
+        snr = self.rms_rad / self.noise_rad if self.noise_rad > 0 else math.inf
+        if snr > self.on_snr:
+            self.excited = True
+        elif snr < self.off_snr and self.seen_s >= self.memory_s:
+            self.excited = False
+        return self.excited
+
+    def why(self) -> str:
+        return (f"roll {'excited' if self.excited else 'not excited'} ({math.degrees(self.rms_rad):.2g} deg RMS, "
+                f"sensor noise {math.degrees(self.noise_rad):.2g} deg)")
+
+
 class _Sample(NamedTuple):
     """One valid state as the regression needs it (the previous one starts the next step)."""
 
@@ -302,6 +358,9 @@ class Identifier:
         self.structure_reason = "configured" if cfg.model == self.richest else ""
         self._want = ""
         self._want_since = math.nan
+        T = cfg.length_m / cfg.u0_mps
+        self.roll_excitation = RollExcitation(cfg.roll_noise_rad, cfg.roll_on_snr, cfg.roll_off_snr,
+                                              cfg.structure_switch_LU * T, cfg.usable_dwell_LU * T)
         self.structure = st = cfg.structure()
         self.outputs, self.states = st.outputs, st.states
         self.terms = st.terms
@@ -312,6 +371,10 @@ class Identifier:
         # regressor [states, delta, terms, 1]: the bias column last so it can be left off
         self.est = [MisoEstimator(ns + 1 + nt + int(b), ecfg) for b in self.bias_rows]
         self._bank = MisoBank()     # the lateral estimators updated as one (same regressor)
+        self._cons = self._bounds()
+        self._bias_col = [ns + 1 + nt if b else -1 for b in self.bias_rows]
+        self._bias_max = math.radians(cfg.bias_max_deg)
+        self._iphi = self.states.index("phi") if "phi" in self.states else -1
         self.surge_names = st.surge_columns if cfg.surge == "nonlinear" else ()
         self.surge_est = MisoEstimator(len(self.surge_names), cfg.surge_els()) \
             if cfg.surge == "nonlinear" else None
@@ -351,6 +414,7 @@ class Identifier:
                                      dwell_s=cfg.usable_dwell_LU * cfg.length_m / cfg.u0_mps)
         self._n_div_seen = 0
         self._max_growth = math.nan
+        self._growing_since = math.nan
         self._cache: tuple[int, IdentifiedModel] | None = None
 
     # -- data ------------------------------------------------------------------------------
@@ -375,6 +439,7 @@ class Identifier:
             e._diverged(why)
         self._n_div_seen = sum(e.n_divergences for e in self.est) + \
             (self.surge_est.n_divergences if self.surge_est is not None else 0)
+        self._max_growth = self._local_growth()
         self._latch.clear(self.t_s, f"numeric fault ({why})")
         self._prev = None
         self._clear_windows()
@@ -406,10 +471,13 @@ class Identifier:
         top = order.index(self.richest)
         roll = state.ok("p_radps", "phi_rad") and math.isfinite(state.p_radps + state.phi_rad)
         sway = state.ok("v_mps") and math.isfinite(state.v_mps)
-        if top >= 2 and roll and sway:
-            return "sway_roll_yaw", "roll and sway measured"
+        excited = roll and self.roll_excitation.add(state.t_s, state.phi_rad)
+        if top >= 2 and excited and sway:
+            return "sway_roll_yaw", f"roll and sway measured, {self.roll_excitation.why()}"
         if top >= 1 and sway:
-            return "sway_yaw", "no roll sensor" if top >= 2 else "configured"
+            if top < 2:
+                return "sway_yaw", "configured"
+            return "sway_yaw", self.roll_excitation.why() if roll else "no roll sensor"
         return "yaw", "no sway (log or observer)" if top >= 1 else "configured"
 
     def _select_structure(self, state: ShipState) -> None:
@@ -425,19 +493,49 @@ class Identifier:
             self._want, self._want_since = kind, state.t_s
             return
         cfg = self.cfg
-        if state.t_s - self._want_since >= cfg.structure_switch_LU * cfg.length_m / cfg.u0_mps:
+        # a structure that never had its inputs (no roll sensor fitted) is left after 1 L/U0
+        wait = cfg.structure_switch_LU if self.n_updates else min(1.0, cfg.structure_switch_LU)
+        if state.t_s - self._want_since >= wait * cfg.length_m / cfg.u0_mps:
             self.restructure(kind, why)
 
     def restructure(self, kind: str, why: str) -> None:
         """Run structure ``kind`` from now on (fresh estimators; the counters carry on)."""
         keep = {k: getattr(self, k) for k in ("n_states", "n_invalid", "n_gaps", "n_absurd", "n_numeric",
                                                "n_rejected", "n_restructures", "not_saveable",
-                                               "warm_start", "t_s")}
+                                               "warm_start", "t_s", "roll_excitation", "_latch")}
+        old_structure, old_est = self.structure, self.est
         fresh = type(self)(dataclasses.replace(self.cfg, model=kind), self.vessel, self.richest)
+        fresh.surge_est = self.surge_est      # the surge equation does not depend on the lateral structure
         self.__dict__.update(fresh.__dict__)
         self.__dict__.update(keep)
+        self._carry_over(old_structure, old_est)
+        self._n_div_seen = sum(e.n_divergences for e in self.est) + \
+            (self.surge_est.n_divergences if self.surge_est is not None else 0)
+        self._max_growth = self._local_growth()
         self.structure_reason = why
         self.n_restructures += 1
+
+    def _carry_over(self, old: Structure, old_est: list[MisoEstimator]) -> None:
+        """Start the new structure's rows from the old one's estimates where they share an
+        output and columns (theta and the P block; a new column starts at P0), so a structure
+        change does not throw the identified sway and yaw away. The usability latch carries on
+        too (no flapping): the next skill check, 0.4 L/U0 on, judges the new model."""
+        for i, o in enumerate(self.outputs):
+            if o not in old.outputs:
+                continue
+            e_old = old_est[old.outputs.index(o)]
+            e = self.est[i]
+            cols_old = list(old.lateral_columns(old.outputs.index(o))) \
+                + [f"c{j}" for j in range(e_old.n - e_old.n_base)]
+            cols = list(self.structure.lateral_columns(i)) + [f"c{j}" for j in range(e.n - e.n_base)]
+            common = [(j, cols_old.index(c)) for j, c in enumerate(cols) if c in cols_old]
+            if not common:
+                continue
+            new, ko = zip(*common)
+            e.theta[list(new)] = e_old.theta[list(ko)]
+            e.P[np.ix_(new, new)] = e_old.P[np.ix_(ko, ko)]
+            e._good_theta[:] = e.theta
+            e.eps[:] = e_old.eps
 
     def _update(self, state: ShipState) -> bool:
         self._select_structure(state)
@@ -515,6 +613,8 @@ class Identifier:
             xr, ys = x, [d / tau for d in dx]
         if xr is not None:
             self._bank.update(self.est, xr, ys)
+            for i, est in enumerate(self.est):
+                self._project(i, est)
         srec = None
         if surge_ok and math.isfinite(prev.v_mps):
             s = np.array(surge_columns(prev.u_mps, prev.v_mps, prev.r_radps, prev.delta_sq_rad2,
@@ -545,6 +645,44 @@ class Identifier:
         return True
 
     # -- parameters ------------------------------------------------------------------------
+    def _bounds(self) -> list[tuple[tuple[int, float], ...]]:
+        """Per lateral output the sign constraints (column, sign: coefficient x sign <= 0)."""
+        out = []
+        ns = len(self.states)
+        for o in self.outputs:
+            own = {"v": "|v|v", "r": "|r|r"}.get(o)
+            cons = []
+            if self.cfg.dissipative_terms and own in self.terms:
+                cons.append((ns + 1 + self.terms.index(own), 1.0))
+            out.append(tuple(cons))
+        return out
+
+    def _project(self, i: int, est: MisoEstimator) -> None:
+        """Keep output ``i``'s estimate physical inside the regression: project theta onto the
+        allowed set in the metric of P (the least-squares estimate given the bound, Goodwin &
+        Sin's parameter projection), so the other columns take up what the bound removes
+        instead of the bound being clipped after the fact. Bounds: the cross-flow drag terms
+        damp; the bias term explains at most ``bias_max_deg`` of rudder and roll sensor bias
+        (e0 = -(B delta_b + A_phi phi_b), docs/design.md sec. 5; Pollard 2003 sec. V.E.2)."""
+        th, P = est.theta, est.P
+        for j, sign in self._cons[i]:
+            excess = sign * th[j]
+            if excess > 0.0 and P[j, j] > 0.0:
+                th -= P[:, j] * (sign * excess / P[j, j])
+        if self._bias_col[i] >= 0 and self._bias_max > 0.0:
+            # |e0| <= b (|B| + |A_phi|) is the linear constraint a . theta <= 0 with the signs
+            # of the present estimate; projected exactly (B and A_phi move as well)
+            j, ns, k = self._bias_col[i], len(self.states), self._bias_max
+            a = np.zeros(len(th))
+            a[j] = math.copysign(1.0, th[j])
+            a[ns] = -k * math.copysign(1.0, th[ns])
+            if self._iphi >= 0:
+                a[self._iphi] = -k * math.copysign(1.0, th[self._iphi])
+            excess, Pa = float(a @ th), P @ a
+            den = float(a @ Pa)
+            if excess > 0.0 and den > 0.0:
+                th -= Pa * (excess / den)
+
     def _lateral_params(self):
         """(A_p, B_p, e0_p, C, eps, N_p) from the estimators (layout [states, delta, terms, 1])."""
         ns, nt = len(self.states), len(self.terms)
@@ -607,7 +745,13 @@ class Identifier:
             if self._judged == 1 and self.warm_start.startswith("accepted") and not sk <= cfg.usable_clear_skill:
                 self._drop_warm_start(f"first check skill {sk:.2f} worse than the fall-back")
                 return
-            self._latch.judge(sk, self.t_s)
+            growing = not self._max_growth <= cfg.usable_max_growth_1ps
+            if growing and not self._latch.on:
+                # a model with a fast unstable mode about the present state is not set usable
+                self._latch.judge(max(sk, cfg.usable_set_skill), self.t_s)
+                self._latch.reason = f"not usable: a mode grows at {self._max_growth:.3g}/s"
+            else:
+                self._latch.judge(sk, self.t_s)
 
     def _track_convergence(self) -> None:
         cfg = self.cfg
@@ -616,6 +760,16 @@ class Identifier:
         self._conv.add(self.t_s, lam, self.n_updates * cfg.h_s, cfg.h_s)
         self._max_growth = self._local_growth() if finite else math.inf
         self._update_usable(finite)
+        # A published model whose mode about the present state grows too fast for one skill
+        # check interval is cleared through the latch (held off for the dwell), not gated
+        # state by state: a growth rate near the limit would otherwise flap usability.
+        if self._max_growth > cfg.usable_max_growth_1ps:
+            if not math.isfinite(self._growing_since):
+                self._growing_since = self.t_s
+            if self._latch.on and self.t_s - self._growing_since >= cfg.usable_check_s:
+                self._latch.clear(self.t_s, f"a mode grows at {self._max_growth:.3g}/s")
+        else:
+            self._growing_since = math.nan
 
     def _local_growth(self) -> float:
         """Largest real part (1/s) of the model linearised about the present state: A' plus the
@@ -661,14 +815,15 @@ class Identifier:
 
     @property
     def usable(self) -> bool:
-        """The latch, gated by stability: no mode growing faster than usable_max_growth_1ps."""
-        return self._latch.on and self._max_growth <= self.cfg.usable_max_growth_1ps
+        """The latch, gated by stability: no mode growing faster than usable_max_growth_1ps
+        for a skill-check interval (``_track_convergence``), and a finite growth."""
+        return self._latch.on and math.isfinite(self._max_growth)
 
     @property
     def reason(self) -> str:
         """Why the model is (not) usable, in a few words (status, STATUSTEXT)."""
-        if self._latch.on and not self._max_growth <= self.cfg.usable_max_growth_1ps:
-            return f"not usable: a mode grows at {self._max_growth:.3g}/s"
+        if self._latch.on and not math.isfinite(self._max_growth):
+            return "not usable: stability not known yet"
         return self._latch.reason
 
     def snapshot(self) -> IdentifiedModel:
