@@ -78,10 +78,11 @@ def test_sway_from_the_doppler_log_while_seen_then_from_the_observer():
                 sources.append((e.t_s, pipe.sway_source, pipe.current.estimate.mode))
     assert [text for _, text in said] == ["PRED: sway from the Doppler log",
                                           "PRED: no transverse log, sway from the observer"]
-    # the log's staleness (3.5 s) after it stops, the observer takes over
-    assert 60.0 < said[1][0] < 60.0 + 3.5 + 0.5
+    # the log's staleness (3.5 s) and the hysteresis (0.4 L/U0 = 10 s) after it stops, the
+    # observer takes over
+    assert 59.0 + 3.5 + 10.0 - 0.5 < said[1][0] < 60.0 + 3.5 + 10.0 + 0.5   # last VBW at 59 s (1 Hz)
     assert all(src == "log" and mode == "doppler" for t, src, mode in sources if 5.0 < t < 60.0)
-    assert all(src == "observer" and mode == "observer" for t, src, mode in sources if t > 65.0)
+    assert all(src == "observer" and mode == "observer" for t, src, mode in sources if t > 75.0)
     assert pipe.status()["sway"] == "observer"
     # doppler_log = false: the log's transverse speed is never used
     pipe2 = Pipeline(dataclasses.replace(Config(), ship=ShipConfig(doppler_log=False)))

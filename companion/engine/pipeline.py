@@ -57,6 +57,13 @@ class Pipeline:
         # ignores a log's transverse speed altogether.
         self.use_log_sway = ship.doppler_log is not False
         self.sway_source = "none"      # "log" | "observer" | "none", in the status
+        # hysteresis on the sway source (a log's dropouts must not flap it): the log is left
+        # after it has been stale for 0.4 L/U0 more (the states in between have no sway), and
+        # taken back once it has been valid for 1 L/U0 (scale-free: the ship's own time)
+        T = ship.length_m / ship.u0_mps
+        self._sway_down_s, self._sway_up_s = 0.4 * T, 1.0 * T
+        self._log_change_s = math.nan  # when the log last became valid / stale
+        self._log_ok = False
         self.current = CurrentEstimator(cfg.current, observer=CurrentObserver(cfg.observer, scale),
                                         scale=scale)
         # the predictor's envelope is in the ship's units too
@@ -194,13 +201,16 @@ class Pipeline:
         self.last_state = s
         if not self.use_log_sway and "v_mps" in s.valid:
             s = dataclasses.replace(s, valid=s.valid - {"v_mps"})  # ship.doppler_log = false
-        est = self.current.update(s, self.model)
+        s, sway = self._sway_source(s)
+        est = self.current.update(s, self.model) if sway != "log-hold" else self.current.hold(s)
         s_id = s
-        sway = "log" if s.ok("v_mps") else "none"
-        if sway == "none" and math.isfinite(est.sway_mps):
+        if sway == "log-hold":
+            sway = "log"               # a short dropout: no sway for these states, source kept
+        elif sway == "observer" and math.isfinite(est.sway_mps):
             # No transverse log: the observer's sway stands in for it (thesis ch. VI).
             s_id = dataclasses.replace(s, v_mps=est.sway_mps, valid=s.valid | {"v_mps"})
-            sway = "observer"
+        elif sway == "observer":
+            sway = "none"
         if sway != self.sway_source and sway != "none":
             text = ("PRED: sway from the Doppler log" if sway == "log"
                     else "PRED: no transverse log, sway from the observer")
@@ -256,6 +266,22 @@ class Pipeline:
                 self._model_said = said
                 ev.append(StatusEvent(s.t_s, f"MODEL: {self.ident.reason}", not self.model.usable))
         return ev
+
+    def _sway_source(self, s: ShipState) -> tuple[ShipState, str]:
+        """Which sway this state uses, with hysteresis: ("log", the state), ("log-hold", a
+        short dropout of a log in use) or ("observer", the state without the log's sway while
+        the log is not taken back yet)."""
+        ok = s.ok("v_mps")
+        if ok != self._log_ok or not math.isfinite(self._log_change_s):
+            self._log_ok, self._log_change_s = ok, s.t_s
+        since = s.t_s - self._log_change_s
+        if ok and (self.sway_source != "observer" or since >= self._sway_up_s):
+            return s, "log"
+        if not ok and self.sway_source == "log" and since < self._sway_down_s:
+            return s, "log-hold"
+        if ok:   # the log is back but not yet for long enough: stay with the observer
+            s = dataclasses.replace(s, valid=s.valid - {"v_mps"})
+        return s, "observer"
 
     def _checked(self, p: Prediction, ev: list[Event]) -> Prediction:
         """A prediction with a non-finite number, or a roll no upright ship reaches, is

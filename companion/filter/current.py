@@ -124,6 +124,7 @@ class CurrentEstimator:
             self._t_first = s.t_s
         self._t_last_state = s.t_s
         if self._doppler_ok(s):
+            self._warm_observer(s, model)
             stale = (not math.isfinite(self._t_last_update)
                      or s.t_s - self._t_last_update > c.gate_timeout_s)
             if self._quiet(s) or (stale and s.t_s - self._t_first >= c.gate_timeout_s):
@@ -154,6 +155,20 @@ class CurrentEstimator:
             return self.estimate
         self._age(s.t_s, self.estimate.mode)
         return self.estimate
+
+    def hold(self, state: ShipState) -> CurrentEstimate:
+        """A state during a short dropout of the log in use: the estimate is held (aged), the
+        observer kept warm."""
+        self._t_last_state = state.t_s
+        self._warm_observer(state)
+        self._age(state.t_s, self.estimate.mode)
+        return self.estimate
+
+    def _warm_observer(self, s: ShipState, model=None) -> None:
+        # the observer runs while the log is in use too, so its sway and current are settled
+        # when the log goes (its estimate is not published meanwhile)
+        if self.observer is not None and s.ok("vn_mps", "ve_mps", "psi_rad"):
+            self.observer.update(s, model)
 
     def _age(self, t_s: float, mode: str) -> None:
         """Hold the last estimate; invalidate it when too old."""

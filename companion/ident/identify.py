@@ -499,10 +499,12 @@ class Identifier:
             self.restructure(kind, why)
 
     def restructure(self, kind: str, why: str) -> None:
-        """Run structure ``kind`` from now on (fresh estimators; the counters carry on)."""
+        """Run structure ``kind`` from now on (the estimates carried over where the structures
+        share columns, ``_carry_over``; the counters carry on)."""
         keep = {k: getattr(self, k) for k in ("n_states", "n_invalid", "n_gaps", "n_absurd", "n_numeric",
                                                "n_rejected", "n_restructures", "not_saveable",
-                                               "warm_start", "t_s", "roll_excitation", "_latch")}
+                                               "warm_start", "t_s", "roll_excitation", "_latch",
+                                               "n_updates")}
         old_structure, old_est = self.structure, self.est
         fresh = type(self)(dataclasses.replace(self.cfg, model=kind), self.vessel, self.richest)
         fresh.surge_est = self.surge_est      # the surge equation does not depend on the lateral structure
