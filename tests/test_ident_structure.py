@@ -80,7 +80,8 @@ def test_biases_physical_without_bias(container_zigzag20, roll):
     """No sensor bias in the data: after 8 L/U0 the identified rudder bias averages within
     0.3 deg of 0; with the roll rows 90 % of the instants are within 1 deg. Without roll the
     bias term also takes up the unmodelled heel's yaw moment over the forgetting memory
-    (measured: up to 2.7 deg), still inside the 5 deg bound. The cross-flow drag terms damp."""
+    (measured: up to 2.7 deg), still inside the 5 deg bound. The hull damps (own linear
+    coefficients and cross-flow drag terms <= 0)."""
     spec, states = container_zigzag20
     ident = Identifier(_cfg(spec), vessel="v")
     T = spec.length_m / spec.u0_mps
@@ -95,6 +96,7 @@ def test_biases_physical_without_bias(container_zigzag20, roll):
             yaw = m.outputs.index("r")
             assert m.N_p[yaw][m.terms.index("|r|r")] <= 1e-12
             assert m.N_p[m.outputs.index("v")][m.terms.index("|v|v")] <= 1e-12
+            assert all(m.A_p[i][m.states.index(o)] <= 1e-12 for i, o in enumerate(m.outputs))
     assert ident.snapshot().kind == ("sway_roll_yaw" if roll else "sway_yaw")
     assert abs(float(np.mean(b))) < 0.3
     assert float(np.max(np.abs(b))) <= 5.0

@@ -198,8 +198,11 @@ class IdentConfig:
     # Physical bounds kept inside the regression (parameter projection, ``_project``): each
     # bias term explains at most a rudder and a roll sensor bias of this size; 0 = unbounded
     bias_max_deg: float = 5.0
-    # the cross-flow drag terms |v|v (sway) and |r|r (yaw) only ever damp (coefficient <= 0)
-    dissipative_terms: bool = True
+    # the hull only ever damps its own motion: each output's own linear coefficient (sway
+    # Y_v, roll K_p, yaw N_r over their masses; the added-mass coupling is small beside them)
+    # and the cross-flow drag terms |v|v (sway) and |r|r (yaw) are <= 0. A course-unstable hull
+    # is unstable through the sway-yaw coupling, which stays free.
+    dissipative: bool = True
 
     def __post_init__(self) -> None:
         if self.model not in STRUCTURES:
@@ -469,7 +472,8 @@ class Identifier:
         """The richest structure (up to ``richest``) the state's valid inputs support, and why."""
         order = list(STRUCTURES)            # yaw, sway_yaw, sway_roll_yaw: poorest first
         top = order.index(self.richest)
-        roll = state.ok("p_radps", "phi_rad") and math.isfinite(state.p_radps + state.phi_rad)
+        roll = state.ok("p_radps", "phi_rad") and math.isfinite(state.p_radps + state.phi_rad) \
+            and abs(state.phi_rad) <= _ABSURD["phi"]
         sway = state.ok("v_mps") and math.isfinite(state.v_mps)
         excited = roll and self.roll_excitation.add(state.t_s, state.phi_rad)
         if top >= 2 and excited and sway:
@@ -540,8 +544,8 @@ class Identifier:
             e.eps[:] = e_old.eps
 
     def _update(self, state: ShipState) -> bool:
-        self._select_structure(state)
         self.n_states += 1
+        self._select_structure(state)
         cfg = self.cfg
         vals = [getattr(state, n) for n in self._need_t]
         steering, d = state.steering, state.steer
@@ -648,13 +652,16 @@ class Identifier:
 
     # -- parameters ------------------------------------------------------------------------
     def _bounds(self) -> list[tuple[tuple[int, float], ...]]:
-        """Per lateral output the sign constraints (column, sign: coefficient x sign <= 0)."""
+        """Per lateral output the sign constraints (column, sign: coefficient x sign <= 0):
+        its own state's coefficient and its own cross-flow drag term (``dissipative``)."""
         out = []
         ns = len(self.states)
         for o in self.outputs:
             own = {"v": "|v|v", "r": "|r|r"}.get(o)
             cons = []
-            if self.cfg.dissipative_terms and own in self.terms:
+            if self.cfg.dissipative:
+                cons.append((self.states.index(o), 1.0))
+            if self.cfg.dissipative and own in self.terms:
                 cons.append((ns + 1 + self.terms.index(own), 1.0))
             out.append(tuple(cons))
         return out
