@@ -114,7 +114,12 @@ def test_bias_bounded_inside_the_regression(container_zigzag20):
     for s in states:
         ident.update(dataclasses.replace(s, delta_rad=s.delta_rad + b))
         if s.t_s > 4 * T and s.t_s % 5.0 < 0.3:
-            assert abs(math.degrees(ident.snapshot().bias_rudder_rad)) <= 5.0 + 1e-6
+            m = ident.snapshot()
+            yaw = m.outputs.index("r")
+            assert abs(m.e0_p[yaw] / m.B_p[yaw]) <= math.radians(5.0) + 1e-9   # the yaw row: exact
+            # the bias reported (least squares over the rows): the sway row may also hold a
+            # log misalignment of up to 5 deg
+            assert abs(math.degrees(m.bias_rudder_rad)) <= 5.25
     free = Identifier(_cfg(spec, model="sway_yaw", bias_max_deg=0.0), vessel="v")
     for s in states:
         free.update(dataclasses.replace(s, delta_rad=s.delta_rad + b))

@@ -29,7 +29,8 @@ EIG_TRUE = np.linalg.eigvals(A_TRUE)
 VALID = frozenset({"u_mps", "v_mps", "p_radps", "r_radps", "phi_rad", "delta_rad"})
 T_EXCITE = 400.0
 # the thesis' linear estimator (sec. V.B); the default's nonlinear terms are not at issue here
-THESIS = dict(lateral_terms=(), surge="constant", diff_window_s=0.0)
+# the thesis model, which always identifies roll (no structure switch on an unexcited roll)
+THESIS = dict(lateral_terms=(), surge="constant", diff_window_s=0.0, roll_off_snr=0.0)
 
 
 def eig_error(est, true=EIG_TRUE):

@@ -378,6 +378,8 @@ class Identifier:
         self._bias_col = [ns + 1 + nt if b else -1 for b in self.bias_rows]
         self._bias_max = math.radians(cfg.bias_max_deg)
         self._iphi = self.states.index("phi") if "phi" in self.states else -1
+        self._iv = self.states.index("v") if "v" in self.states else -1
+        self._shelf: dict[str, tuple[Structure, list[MisoEstimator]]] = {}   # rows of structures left
         self.surge_names = st.surge_columns if cfg.surge == "nonlinear" else ()
         self.surge_est = MisoEstimator(len(self.surge_names), cfg.surge_els()) \
             if cfg.surge == "nonlinear" else None
@@ -510,10 +512,15 @@ class Identifier:
                                                "warm_start", "t_s", "roll_excitation", "_latch",
                                                "n_updates")}
         old_structure, old_est = self.structure, self.est
+        shelf = dict(self._shelf)
+        shelf[old_structure.kind] = (old_structure, old_est)
         fresh = type(self)(dataclasses.replace(self.cfg, model=kind), self.vessel, self.richest)
         fresh.surge_est = self.surge_est      # the surge equation does not depend on the lateral structure
         self.__dict__.update(fresh.__dict__)
         self.__dict__.update(keep)
+        self._shelf = shelf
+        if kind in shelf:       # rows the structure had when it was left (the roll row after a straight leg)
+            self._carry_over(*shelf[kind])
         self._carry_over(old_structure, old_est)
         self._n_div_seen = sum(e.n_divergences for e in self.est) + \
             (self.surge_est.n_divergences if self.surge_est is not None else 0)
@@ -524,7 +531,8 @@ class Identifier:
     def _carry_over(self, old: Structure, old_est: list[MisoEstimator]) -> None:
         """Start the new structure's rows from the old one's estimates where they share an
         output and columns (theta and the P block; a new column starts at P0), so a structure
-        change does not throw the identified sway and yaw away. The usability latch carries on
+        change does not throw the identified sway and yaw away (a structure taken up again
+        gets its own rows back first, then the newer shared ones). The usability latch carries on
         too (no flapping): the next skill check, 0.4 L/U0 on, judges the new model."""
         for i, o in enumerate(self.outputs):
             if o not in old.outputs:
@@ -670,23 +678,29 @@ class Identifier:
         """Keep output ``i``'s estimate physical inside the regression: project theta onto the
         allowed set in the metric of P (the least-squares estimate given the bound, Goodwin &
         Sin's parameter projection), so the other columns take up what the bound removes
-        instead of the bound being clipped after the fact. Bounds: the cross-flow drag terms
-        damp; the bias term explains at most ``bias_max_deg`` of rudder and roll sensor bias
-        (e0 = -(B delta_b + A_phi phi_b), docs/design.md sec. 5; Pollard 2003 sec. V.E.2)."""
+        instead of the bound being clipped after the fact. Bounds: the hull damps
+        (``_bounds``); the bias term explains at most ``bias_max_deg`` of rudder and roll
+        sensor bias, the sway row's also of the log's misalignment (e0 = -(B delta_b + A_phi
+        phi_b + A_v v_b), docs/design.md sec. 5;
+        Pollard 2003 sec. V.E.2)."""
         th, P = est.theta, est.P
         for j, sign in self._cons[i]:
             excess = sign * th[j]
             if excess > 0.0 and P[j, j] > 0.0:
                 th -= P[:, j] * (sign * excess / P[j, j])
         if self._bias_col[i] >= 0 and self._bias_max > 0.0:
-            # |e0| <= b (|B| + |A_phi|) is the linear constraint a . theta <= 0 with the signs
-            # of the present estimate; projected exactly (B and A_phi move as well)
+            # |e0| <= b (|B| + |A_phi|): a rudder and a roll sensor bias of up to b each, in the
+            # sway row also a sway-angle bias (the log's misalignment, v' = sin(angle)): + b |A_v|
+            # (the rudder's sway force alone is too small to bound it); the linear constraint
+            # a . theta <= 0 with the signs of the present estimate, projected exactly (B, A_phi
+            # and A_v move as well)
             j, ns, k = self._bias_col[i], len(self.states), self._bias_max
             a = np.zeros(len(th))
             a[j] = math.copysign(1.0, th[j])
             a[ns] = -k * math.copysign(1.0, th[ns])
-            if self._iphi >= 0:
-                a[self._iphi] = -k * math.copysign(1.0, th[self._iphi])
+            for c in (self._iphi, self._iv if self.outputs[i] == "v" else -1):
+                if c >= 0:
+                    a[c] = -k * math.copysign(1.0, th[c])
             excess, Pa = float(a @ th), P @ a
             den = float(a @ Pa)
             if excess > 0.0 and den > 0.0:
