@@ -111,7 +111,10 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
     bridge = Bridge(sim, SensorSuite(sensors), NmeaRenderer(), start_epoch_s=EPOCH)
     cfg = companion_config(spec, sensors)
     pipe = Pipeline(cfg)
-    horizon = HORIZON_UNITS * T
+    # a whole number of estimator steps: the model's path ends on its step grid (the KVLCC2's
+    # 4.8 L/U0 = 192.63 s would end at 192.6 s, short of the scoring point)
+    h_est = 1.0 / cfg.prefilter.rate_hz
+    horizon = math.ceil(HORIZON_UNITS * T / h_est - 1e-9) * h_est
     h_steps = int(math.ceil(horizon / sim.h))
     # the ship's envelope (L, U0) as the pipeline's own predictor has it
     bench_pred = Predictor(dataclasses.replace(cfg.predict, horizon_s=horizon, track_every_s=horizon / 48.0,
