@@ -883,9 +883,9 @@ class Corridor:
         de = e_true - sp.nominal.east_m[0, 0]
         vn, ve = sp.nominal.vn_mps[0, 0], sp.nominal.ve_mps[0, 0]
         spd = np.maximum(np.hypot(vn, ve), 1e-6)
-        a = (dn * vn + de * ve) / spd
-        c = (-dn * ve + de * vn) / spd
-        with np.errstate(all="ignore"):
+        with np.errstate(all="ignore"):  # a diverged hindcast gives inf/nan, which add() passes over
+            a = (dn * vn + de * ve) / spd
+            c = (-dn * ve + de * vn) / spd
             d2 = a ** 2 / np.maximum(sp.along_std_m[0] ** 2 + cur_std ** 2, 1e-6) \
                 + c ** 2 / np.maximum(sp.cross_std_m[0] ** 2 + cur_std ** 2, 1e-6)
         self.calib.add(nodes, d2)
