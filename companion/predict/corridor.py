@@ -442,34 +442,8 @@ def integrate(ep: EnsembleParams, start: EnsembleStart, inputs: InputTrack, t_no
     F0 = np.empty((8, B))
     F1 = np.empty((8, B))
     Yh = np.empty((8, B))
-    if scheme == "ab2":
-        Fp = np.empty((8, B))
-        with np.errstate(all="ignore"):
-            deriv(Y, 0, F0)
-            for k in range(K1):
-                Ys[k] = Y
-                Vs[k] = F0[_N:_E + 1]
-                if k + 1 == K1:
-                    break
-                h = float(t_nodes[k + 1] - t_nodes[k])
-                if k == 0:
-                    np.multiply(F0, h, out=Yh)
-                    Yh += Y
-                    deriv(Yh, k + 1, F1)
-                    F1 += F0
-                    F1 *= 0.5 * h
-                else:
-                    np.multiply(F0, 1.5 * h, out=F1)
-                    Fp *= 0.5 * h
-                    F1 -= Fp
-                Y += F1
-                if ahead:
-                    np.maximum(Y[_U], 0.0, out=Y[_U])
-                F0, Fp = Fp, F0
-                deriv(Y, k + 1, F0)
-        res = Ys[:, [_N, _E, _PSI, _PHI]].transpose(1, 2, 0).reshape(4, T, Mp, K1)
-        vel = Vs.transpose(1, 2, 0).reshape(2, T, Mp, K1)
-        return EnsembleRun(t_nodes, res[0], res[1], res[2], res[3], vel[0], vel[1])
+    ab2 = scheme == "ab2"
+    Fp = np.empty((8, B))                         # the previous rate (ab2)
     with np.errstate(all="ignore"):
         deriv(Y, 0, F0)
         for k in range(K1):
@@ -478,14 +452,21 @@ def integrate(ep: EnsembleParams, start: EnsembleStart, inputs: InputTrack, t_no
             if k + 1 == K1:
                 break
             h = float(t_nodes[k + 1] - t_nodes[k])
-            np.multiply(F0, h, out=Yh)
-            Yh += Y
-            deriv(Yh, k + 1, F1)
-            F1 += F0
-            F1 *= 0.5 * h
+            if ab2 and k > 0:                       # Adams-Bashforth 2: (3 F_k - F_k-1) h / 2
+                np.multiply(F0, 1.5 * h, out=F1)
+                Fp *= 0.5 * h
+                F1 -= Fp
+            else:                                   # Heun (ab2's first step too)
+                np.multiply(F0, h, out=Yh)
+                Yh += Y
+                deriv(Yh, k + 1, F1)
+                F1 += F0
+                F1 *= 0.5 * h
             Y += F1
             if ahead:
                 np.maximum(Y[_U], 0.0, out=Y[_U])
+            if ab2:
+                F0, Fp = Fp, F0
             deriv(Y, k + 1, F0)
     res = Ys[:, [_N, _E, _PSI, _PHI]].transpose(1, 2, 0).reshape(4, T, Mp, K1)
     vel = Vs.transpose(1, 2, 0).reshape(2, T, Mp, K1)
