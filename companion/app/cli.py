@@ -117,8 +117,12 @@ def cmd_plot(args) -> int:
 
 def cmd_report(args) -> int:
     from companion.eval.scoring import format_score, score
-    sc = score(args.predictions, args.held, args.truth, epoch_s=args.epoch, warmup_s=args.warmup)
-    print(format_score(sc))
+    ship = _load(args).ship
+    # warm-up default: 12 L/U0 (300 s for the containership), as the fleet bench scores
+    warmup_s = args.warmup if args.warmup is not None else 12.0 * ship.length_m / ship.u0_mps
+    sc = score(args.predictions, args.held, args.truth, epoch_s=args.epoch, warmup_s=warmup_s,
+               length_m=ship.length_m, u0_mps=ship.u0_mps)
+    print(format_score(sc, ship.length_m))
     return 0
 
 
@@ -218,7 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--held", required=True, metavar="CSV", help="sim-bridge --held-truth-csv output")
     rp.add_argument("--truth", required=True, metavar="CSV", help="sim-bridge --truth-csv output")
     rp.add_argument("--epoch", type=float, default=1700000000.0, help="UNIX time of simulation t = 0")
-    rp.add_argument("--warmup", type=float, default=300.0)
+    rp.add_argument("--warmup", type=float, default=None, metavar="S",
+                    help="seconds not scored at the start (default 12 L/U0 of [ship]: 300 s for the containership)")
+    rp.add_argument("--config", metavar="FILE.toml", help="configuration file: its [ship] gives L and U0")
     rp.set_defaults(func=cmd_report)
 
     pc = sub.add_parser("config", help="print an example configuration or check one")

@@ -67,7 +67,7 @@ class Score:
 
 def score(predictions: str | Path, held_csv: str | Path, truth_csv: str | Path,
           epoch_s: float = 0.0, warmup_s: float = 300.0, tol_s: float = 5.0,
-          length_m: float = 175.0) -> Score:
+          length_m: float = 175.0, u0_mps: float = 7.0) -> Score:
     """Errors of the published (valid) predictions after ``warmup_s``, with baselines on the
     same instants.
 
@@ -81,7 +81,7 @@ def score(predictions: str | Path, held_csv: str | Path, truth_csv: str | Path,
     from companion.formats.truth import to_ship_state
     forks = np.array(sorted(held))
     frame = LocalFrame(truth[0].lat_deg, truth[0].lon_deg)
-    base = Predictor(PredictConfig(track_every_s=2.0))
+    base = Predictor(PredictConfig(track_every_s=2.0, length_m=length_m, u0_mps=u0_mps))  # the ship's envelope
     sc = Score()
     for p in read_predictions(predictions):
         t = p.t - epoch_s
