@@ -49,7 +49,8 @@ class ShipConfig:
         if not 0 <= self.beam_m < self.length_m:
             raise ValueError("ship.beam_m must be 0 (L / 6.9) or positive and below length_m (e.g. beam_m = 25.4)")
         if self.rudders not in (1, 2) or self.shafts not in (1, 2, 3, 4):
-            raise ValueError("ship.rudders must be 1 or 2 and ship.shafts 1..4")
+            raise ValueError("ship.rudders must be 1 or 2 and ship.shafts 1..4 (a rudderless skid-steer boat: "
+                             "rudders = 1, shafts = 2; the steering by differential thrust is detected)")
 
 
 @dataclass
