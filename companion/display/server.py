@@ -16,6 +16,7 @@ import ipaddress
 import json
 import logging
 import socket
+import sys
 import threading
 import time
 from http import HTTPStatus
@@ -199,6 +200,21 @@ class _Server(ThreadingHTTPServer):
         self.max_clients = max_clients
         self.clients = 0
         self.clients_lock = threading.Lock()
+        self.request_errors = 0
+        self._told: set[str] = set()
+
+    def handle_error(self, request, client_address) -> None:
+        """A failed request is that client's problem: counted, told once per kind of error in
+        the log, never socketserver's traceback on stderr (a browser that goes away mid-write
+        is the usual one)."""
+        exc = sys.exc_info()[1]
+        self.request_errors += 1
+        kind = type(exc).__name__
+        if isinstance(exc, ConnectionError) or kind in self._told:
+            return
+        self._told.add(kind)
+        log.warning("display: a request from %s failed (%s: %s); further ones of this kind not told",
+                    client_address[0] if client_address else "?", kind, exc)
 
 
 class WebServer:
