@@ -26,11 +26,12 @@ import numpy as np
 
 from companion.app.config import Config
 from companion.app.live import REQUESTED_MESSAGES, interval_request
-from companion.core.events import PredictionEvent
+from companion.core.events import PredictionEvent, StateEvent
 from companion.core.geo import LocalFrame
 from companion.core.mav import make_mav, mavlink
 from companion.engine.pipeline import Pipeline
 from companion.formats.truth import TruthSample
+from companion.predict.predictor import Predictor
 from sim_bridge.io.rover_mavlink import RoverConfig, RoverEmulator, pwm_to_rpm, pwm_to_rudder_rad
 from sim_bridge.io.sitl_json import SitlJsonPhysics
 from sim_bridge.sim.manoeuvres import get_scenario
@@ -119,6 +120,9 @@ def run():
     requested = False
     forks: dict[int, Simulator] = {}
     preds, scored = [], []
+    # the navigator's baseline from the same filtered state: the constant-turn-rate arc
+    arc = Predictor(cfg.predict)
+    last_state = None
     n_held = int(round(HORIZON_S * FRAME_HZ))
     t_wall = time.perf_counter()
     roll_max_deg = 0.0
@@ -132,6 +136,9 @@ def run():
         for pkt in packets:
             for msg in _parse(from_sitl, pkt):
                 for ev in pipe.feed_mavlink(msg, EPOCH_S + core.t_s):
+                    if isinstance(ev, StateEvent):
+                        last_state = ev.state
+                        arc.observe(ev.state)
                     if not isinstance(ev, PredictionEvent):
                         continue
                     p = ev.prediction
@@ -141,11 +148,17 @@ def run():
                     kf = int(round(t_phys * FRAME_HZ))
                     fork = forks.get(kf)
                     if (fork is not None and abs(kf / FRAME_HZ - t_phys) < 1e-3 and t_phys >= WARMUP_S
+                            and last_state is not None
                             and (not scored or t_phys >= scored[-1][0] + SCORE_EVERY_S - 1e-3)):
                         fork = fork.fork()
-                        n, e, _, phi = fork.advance_held(n_held)
+                        n, e, psi, phi = fork.advance_held(n_held)
                         pn, pe = sitl.home.to_ned(p.path[-1][1], p.path[-1][2])
-                        scored.append((t_phys, math.hypot(pn - n[-1], pe - e[-1]), p.model == "model"))
+                        q = arc.predict(last_state, None, pipe.current.estimate, predictor="ctrv")
+                        an, ae = sitl.home.to_ned(q.path[-1][1], q.path[-1][2])
+                        assert abs(q.path[-1][0] - p.path[-1][0]) < 1e-6     # the same horizon
+                        scored.append((t_phys, math.hypot(pn - n[-1], pe - e[-1]), p.model == "model",
+                                       math.hypot(an - n[-1], ae - e[-1]),
+                                       abs(math.degrees(psi[-1] - psi[0]))))
         if not requested and pipe.mavlink.vehicle is not None:
             # what the live companion sends once it has seen the vehicle's HEARTBEAT
             for name in REQUESTED_MESSAGES:
@@ -167,16 +180,23 @@ def test_mavlink_only_sitl_zigzag_identifies_with_the_observer():
     published = [ok for _, ok, _ in r["preds"]]
     changes = sum(a != b for a, b in zip(published, published[1:]))   # model <-> fallback
     run_nd = (r["preds"][-1][0] - r["preds"][0][0]) / T_NDIM
-    err = [e for _, e, _ in r["scored"]]
+    err = [s[1] for s in r["scored"]]
     med = float(np.median(err)) if err else math.inf
+    # the fleet bench's goal on instants whose held path turns more than 10 deg: the model's
+    # median end-point error at most a third of the constant-turn-rate arc's
+    turning = [s for s in r["scored"] if s[4] > 10.0]
+    med_turn = float(np.median([s[1] for s in turning])) if turning else math.inf
+    arc_turn = float(np.median([s[3] for s in turning])) if turning else math.nan
     figures = (f"model published on {share:.0%} of instants after 12 L/U0; {changes} usable changes in "
                f"{run_nd:.0f} L/U0; 120 s median end-point error {med:.1f} m = {med / L_M:.3f} L "
-               f"({len(err)} scored); max roll published {max(m for _, ok, m in preds if ok):.1f} deg, "
+               f"({len(err)} scored); turning > 10 deg ({len(turning)}): model {med_turn:.1f} m, arc "
+               f"{arc_turn:.1f} m; max roll published {max(m for _, ok, m in preds if ok):.1f} deg, "
                f"true {r['roll_max_deg']:.1f} deg; wall {r['wall_s']:.0f} s")
     print(figures)
     assert share >= 0.8, figures
     assert changes <= max(1, run_nd / 10.0), figures
     assert med <= 0.1 * L_M, figures
+    assert len(turning) >= 10 and med_turn <= arc_turn / 3.0, figures
     assert all(m <= 2.0 * r["roll_max_deg"] for t, ok, m in preds if ok), figures
     # MAVLink carries the steering servo's order, not the rudder angle: the pre-filter's
     # steering-gear model gives the rudder (docs/design.md sec. 3b)
