@@ -155,6 +155,9 @@ class PreFilterConfig:
         return resolve_scaled(self, SCALED, scale)
 
 
+_FQ_CACHE = 64   # distinct steps kept per filter (bounded: irregular timing just rebuilds)
+
+
 def _jerk_q(dt: float, q: float) -> np.ndarray:
     """Discrete Q of a white-jerk (constant-acceleration) 3-state chain, PSD q."""
     d2, d3 = dt * dt, dt * dt * dt
@@ -189,6 +192,7 @@ class _Chain:
         self._adapt = 1.0 / adapt_updates if adapt_updates > 0 else 0.0
         self._r_seen = [0.0] * order
         self.r_scale = [1.0] * order
+        self._fq: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     def _F(self, dt: float) -> np.ndarray:
         if self.order == 3:
@@ -197,6 +201,17 @@ class _Chain:
 
     def _Q(self, dt: float) -> np.ndarray:
         return _jerk_q(dt, self.psd) if self.order == 3 else _acc_q(dt, self.psd)
+
+    def _FQ(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """F and Q of step ``dt``, cached: sensors at fixed rates give a handful of distinct
+        steps (a dozen in a zig-zag replay), and building the matrices cost as much as using
+        them. Never written to (the Kalman steps make new arrays), so sharing is safe."""
+        fq = self._fq.get(dt)
+        if fq is None:
+            if len(self._fq) >= _FQ_CACHE:
+                self._fq.clear()
+            fq = self._fq[dt] = (self._F(dt), self._Q(dt))
+        return fq
 
     def init(self, t: float, i: int, z: float) -> None:
         self.kf.x = np.zeros((self.order, 1))
@@ -227,7 +242,7 @@ class _Chain:
     def predict_to(self, t: float) -> None:
         dt = t - self.t
         if dt > 0.0:
-            _kf_predict(self.kf, self._F(dt), self._Q(dt))
+            _kf_predict(self.kf, *self._FQ(dt))
             self.t = t
 
     def update(self, t: float, i: int, z: float, var: float, gate_reset_s: float,
@@ -279,9 +294,9 @@ class _Chain:
         x = self.kf.x[:, 0]
         if dt <= 0.0:
             return x.tolist(), self.kf.P.diagonal().tolist()
-        F = self._F(dt)
+        F, Q = self._FQ(dt)
         xs = F @ x
-        P = F @ self.kf.P @ F.T + self._Q(dt)
+        P = F @ self.kf.P @ F.T + Q
         return xs.tolist(), P.diagonal().tolist()
 
     # filterpy's KalmanFilter.update with H = e_i, one scalar measurement, written out: the same
@@ -315,8 +330,19 @@ class _CV2D:
         self._gate = _chi2_ppf(cfg.gate_prob, 2)
         self._Hp = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
         self._Hv = np.array([[0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+        self._fq: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._R: dict[float, np.ndarray] = {}     # eye(2) * var per noise figure (never written)
 
-    def _FQ(self, dt: float):
+    def _FQ(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """F and Q of step ``dt``, cached as in ``_Chain._FQ``."""
+        fq = self._fq.get(dt)
+        if fq is None:
+            if len(self._fq) >= _FQ_CACHE:
+                self._fq.clear()
+            fq = self._fq[dt] = self._build_FQ(dt)
+        return fq
+
+    def _build_FQ(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         F = np.eye(4)
         F[0, 1] = F[2, 3] = dt
         q = _acc_q(dt, self.cfg.position_acc_psd)
@@ -356,7 +382,11 @@ class _CV2D:
             _kf_predict(self.kf, F, Q)
             self.t = t
         H = self._Hp if pos else self._Hv
-        R = np.eye(2) * var
+        R = self._R.get(var)
+        if R is None:
+            if len(self._R) >= _FQ_CACHE:
+                self._R.clear()
+            R = self._R[var] = np.eye(2) * var
         y = zz - H @ self.kf.x
         S = H @ self.kf.P @ H.T + R
         d2 = float((y.T @ np.linalg.solve(S, y))[0, 0])
@@ -562,7 +592,7 @@ class PreFilter:
         c = self.cfg
         kind, t = m.kind, m.t_s
         vals = m.values
-        if not all(math.isfinite(v) for v in vals):
+        if not all(map(math.isfinite, vals)):
             self._count(self.rejected, kind)
             self.health.bad("non_finite", t, m)
             return

@@ -51,6 +51,7 @@ class _SrcStat:
 
 @dataclass
 class _Quantity:
+    stale_s: float
     sources: dict[str, _SrcStat] = field(default_factory=dict)
     active: str | None = None
     switches: int = 0
@@ -82,16 +83,17 @@ class SourceSelector:
         """Register a measurement; True if it comes from the source to use now."""
         q = self._q.get(key)
         if q is None:
-            q = self._q[key] = _Quantity()
-        st = q.sources.get(source)
+            q = self._q[key] = _Quantity(self._stale_for(key))
+        srcs = q.sources
+        st = srcs.get(source)
         if st is None:
-            st = q.sources[source] = _SrcStat(t_s, self.rank(kind, source, kind_rank))
+            st = srcs[source] = _SrcStat(t_s, self.rank(kind, source, kind_rank))
         st.last_t = t_s
-        stale = self._stale_for(key)
-        best = None
-        for name, s in q.sources.items():
-            if t_s - s.last_t <= stale and (best is None or s.rank < q.sources[best].rank):
-                best = name
+        stale = q.stale_s
+        best = best_rank = None
+        for name, s in srcs.items():
+            if t_s - s.last_t <= stale and (best is None or s.rank < best_rank):
+                best, best_rank = name, s.rank
         self.switched = False
         if best != q.active:
             if q.active is not None:

@@ -586,6 +586,9 @@ class Calibrator:
         self.d2: list[deque] = [deque(maxlen=cfg.calib_window) for _ in range(self.nb)]
         self.roll: deque = deque(maxlen=cfg.calib_window)
         self.n_scored = 0
+        # factors per probability, kept until the next ``add`` (every prediction asks; only a
+        # hindcast changes them, and a quantile of a window costs ~40 us)
+        self._factors: dict[float, np.ndarray] = {}
 
     def add(self, t_off: np.ndarray, d2: np.ndarray) -> None:
         """One hindcast's d^2 at its offsets: one point per bucket (its last offset there, the
@@ -595,6 +598,7 @@ class Calibrator:
         for t, d in zip(t_off, d2):
             if t > 0 and math.isfinite(d):
                 last[min(self.nb - 1, int(t / self.cfg.calib_bucket_s - 1e-9))] = float(d)
+        self._factors.clear()
         for b, d in last.items():
             self.d2[b].append(d)
             self.n_scored += 1
@@ -609,6 +613,9 @@ class Calibrator:
         bucket takes the larger of ``young_inflation`` and the shorter bucket's factor."""
         c = self.cfg
         p = c.probability if probability is None else probability
+        done = self._factors.get(p)
+        if done is not None:
+            return done.copy()
         chi2 = -2.0 * math.log(1.0 - p)
         out = np.empty(self.nb)
         prev = c.young_inflation
@@ -620,6 +627,9 @@ class Calibrator:
                 f = max(prev, c.young_inflation)
             out[b] = f
             prev = f
+        if len(self._factors) >= 8:
+            self._factors.clear()
+        self._factors[p] = out.copy()
         return out
 
     def factor_at(self, t_off: np.ndarray, probability: float | None = None) -> np.ndarray:
