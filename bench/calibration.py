@@ -23,6 +23,7 @@ run and their end points compared with forks given the same rudder order.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -42,7 +43,7 @@ from companion.core.units import DEG  # noqa: E402
 from companion.filter.current import CurrentEstimator  # noqa: E402
 from companion.formats.truth import to_ship_state  # noqa: E402
 from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
-from companion.predict.corridor import CorridorConfig, ellipse_k, half_width  # noqa: E402
+from companion.predict.corridor import Calibrator, CorridorConfig, ellipse_k, half_width  # noqa: E402
 from companion.predict.predictor import PredictConfig, Predictor  # noqa: E402
 from companion.predict.trust import TrustStage  # noqa: E402
 from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
@@ -53,6 +54,8 @@ HORIZON_LU = 4.8                     # 120 s on the containership (L/U0 = 25 s)
 FRACTIONS = (0.25, 0.5, 1.0)         # 30 / 60 / 120 s on the containership
 YOUNG_LU = 10.0
 TRIAL_EVERY_LU = 1.0                 # rudder trials scored this often after YOUNG_LU
+ADVICE_FRACTION = 0.5             # roll limit for the advice check: this share of the largest
+ADVICE_MIN_ROLL_DEG = 0.5         # true roll in the first YOUNG_LU (a ship that rolls less: none)
 RUDDER_TRIALS = ("port hard over", "stbd hard over", "port half", "stbd half", "midships")
 
 # fleet: (ship, Froude scale, scenario name in L/U0 (sim_bridge.sim.manoeuvres), rudder limit
@@ -78,6 +81,29 @@ def _sim(name: str) -> tuple[Simulator, float]:
     return sim, float(sim.cfg.rudder_limit_deg)
 
 
+def ship_state(sim: Simulator, tr):
+    """The perfect-sensor state of ``tr``; for a rudderless twin-screw boat (the Otter) as the
+    pre-filter makes it (companion.filter.prefilter): both shafts, the differential thrust of
+    their speeds as the steering input and of their orders (the skid-steer mix of the
+    simulator's rudder-equivalent order, as the autopilot's servo outputs give it)."""
+    s = to_ship_state(tr)
+    if not (sim.rudderless and sim.twin):
+        return s
+    from companion.filter.prefilter import diff_thrust
+    from sim_bridge.ships.otter import mix
+    shafts = (tr.n_rpm, tr.n2_rpm)                       # shaft 1 = stbd, 2 = port (NMEA RPM)
+    dt = diff_thrust([(1, (tr.t_s, (tr.n_rpm,))), (2, (tr.t_s, (tr.n2_rpm,)))])
+    lim = math.radians(sim.cfg.rudder_limit_deg)
+    port_c, stbd_c = mix(tr.delta_c_rad / lim if lim > 0 else 0.0, tr.n_c_rpm)
+    dto = diff_thrust([(1, (tr.t_s, (stbd_c,))), (2, (tr.t_s, (port_c,)))])
+    valid = (s.valid - {"delta_rad", "delta_order_rad", "delta_sq_rad2"}) | {
+        "diff_thrust", "diff_thrust_order", "delta_sq_rad2", "n_rpm", "n_abs_n_rpm2"}
+    return dataclasses.replace(
+        s, shafts_rpm=shafts, n_rpm=0.5 * (tr.n_rpm + tr.n2_rpm), n_abs_n_rpm2=sum(n * abs(n) for n in shafts),
+        rudders_rad=(), delta_rad=math.nan, delta_order_rad=math.nan, diff_thrust=dt, diff_thrust_order=dto,
+        delta_sq_rad2=dt * dt, valid=frozenset(valid))
+
+
 def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = None) -> dict:
     """One scenario: states at 5 Hz, publication at 1 Hz (the pipeline's rates), a held-order
     fork every ``every_lu`` L/U0 scored at the FRACTIONS of the 4.8 L/U0 horizon, and after
@@ -98,7 +124,8 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
     stage = TrustStage(CorridorConfig(**(corridor or {})), pcfg, L)
     cor = stage.corridor
     reqs = [r for r in standard_trials(lim) if r.label in RUDDER_TRIALS]
-    recs, trials = [], []
+    recs, trials, advice = [], [], []
+    roll_seen = 0.0                 # the largest true roll in the first YOUNG_LU (deg)
     n_steps = int(round(duration_lu * LU / h))
     st_every = max(1, int(round(0.2 / h)))
     pub_every = max(1, int(round(1.0 / h)))
@@ -108,8 +135,10 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
     t_cost = []
     for k in range(n_steps + 1):
         tr = sim.truth
+        if tr.t_s < YOUNG_LU * LU:
+            roll_seen = max(roll_seen, abs(math.degrees(tr.phi_rad)))
         if k % st_every == 0:
-            s = to_ship_state(tr)
+            s = ship_state(sim, tr)
             ce = cur.update(s, None)
             ident.update(s)
             pred.observe(s)
@@ -140,6 +169,12 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
                             rec[(pr, fr)] = True if unb else bool((al / ka) ** 2 + (cx / kc) ** 2 <= 1.0)
                             rec[("unb", fr)] = bool(unb)
                         rec[("err", fr)] = math.hypot(dn, de) / L
+                        # the factor this point needed at 95 % and the one it got (diagnosis)
+                        with np.errstate(all="ignore"):
+                            pt = np.square(np.array([[al, cx, raw_a[i], raw_c[i], cur_m[i]]]))
+                        rec[("need", fr)] = math.sqrt(float(Calibrator.needed_factor2(pt, ellipse_k(0.95) ** 2)[0]))
+                        rec[("f", fr)] = float(cor.calib.factor_at(np.array([offs[i]]), 0.95)[0])
+                        rec[("raw", fr)] = (float(raw_a[i]) / L, float(raw_c[i]) / L, float(cur_m[i]) / L)
                     recs.append(rec)
                 if k % trial_every == 0 and tr.t_s >= YOUNG_LU * LU and p.model_usable:
                     t0 = time.perf_counter()
@@ -159,10 +194,33 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
                         trials.append({"err": math.hypot(dn, de) / L, "inside": bool(inside), "label": tp.trial,
                                        "t_lu": tr.t_s / LU, "hw": max(tp.along_hw_m[-1], tp.cross_hw_m[-1]) / L,
                                        "ms": 1e3 * dt / max(1, len(tps))})
+                    if roll_seen >= ADVICE_MIN_ROLL_DEG:
+                        advice.extend(_advice_cases(sim, stage, s, m, ident, ce, pred, ADVICE_FRACTION * roll_seen,
+                                                    h_steps, tr.t_s / LU))
         sim.step()
-    return {"name": name, "recs": recs, "trials": trials,
+    return {"name": name, "recs": recs, "trials": trials, "advice": advice,
             "ms": 1e3 * float(np.median(t_cost)) if t_cost else math.nan,
             "hindcasts": cor.n_hindcasts, "L": L, "LU": LU}
+
+
+def _advice_cases(sim, stage, s, m, ident, ce, pred, limit_deg: float, h_steps: int, t_lu: float) -> list[dict]:
+    """Roll-limited rudder advice for ``limit_deg`` from now, each side's advised rudder held
+    on a fork of the true ship over the horizon: is its true max roll under the limit?"""
+    from companion.predict.roll_advice import NONE_SAFE, advise
+    a = advise(stage.corridor, s, m, ident, ce, pred.rudder_rate.rate_radps, limit_deg)
+    out = []
+    for sign, mag in ((-1.0, a.port_deg), (1.0, a.stbd_deg)):
+        if not math.isfinite(mag):
+            continue
+        case = {"t_lu": t_lu, "limit": limit_deg, "mag": mag, "none_safe": mag == NONE_SAFE}
+        if mag != NONE_SAFE:
+            f = sim.fork()
+            f.set_helm(sign * mag * DEG)
+            _, _, _, phi = f.advance_held(h_steps)
+            case["true_max"] = max(abs(math.degrees(x)) for x in phi)
+            case["ok"] = case["true_max"] < limit_deg
+        out.append(case)
+    return out
 
 
 def _along_cross(p, i: int, dn: float, de: float) -> tuple[float, float]:
@@ -214,7 +272,22 @@ def table(results) -> str:
                          f"inside corridor {np.mean([t['inside'] for t in ts]):.2f}, "
                          f"{np.median([t['ms'] for t in ts]):.1f} ms per trial path")
         else:
-            lines.append(f"trials {ship:24s}: none (no usable model after {YOUNG_LU:.0f} L/U0)")
+            lines.append(f"trials {ship:24s}: none (no usable model after {YOUNG_LU:.0f} L/U0, or no rudder: "
+                         "differential-thrust trial orders are not offered)")
+    adv: dict = {}
+    for r in results:
+        adv.setdefault(ship_of(r["name"]), []).extend(r.get("advice", []))
+    for ship, cs in adv.items():
+        held = [c for c in cs if not c["none_safe"]]
+        if held:
+            lim = np.median([c['limit'] for c in cs])
+            lines.append(f"roll advice {ship:19s}: {len(cs):4d} cases after {YOUNG_LU:.0f} L/U0 (limit "
+                         f"{ADVICE_FRACTION:g} x the largest roll seen, median {lim:.1f} "
+                         f"deg), advised rudder held: true max roll under the limit in "
+                         f"{np.mean([c['ok'] for c in held]):.2f} of {len(held)} (goal >= 0.95), advice median "
+                         f"{np.median([c['mag'] for c in held]):.1f} deg, none safe {sum(c['none_safe'] for c in cs)}")
+        elif cs:
+            lines.append(f"roll advice {ship:19s}: {len(cs)} cases, none safe in all")
     ms = [r["ms"] for r in results if math.isfinite(r["ms"])]
     lines.append(f"corridor cost per prediction (this machine, median over runs): "
                  f"{np.median(ms) if ms else math.nan:.1f} ms")

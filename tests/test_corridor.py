@@ -28,7 +28,7 @@ def test_calibrator_factor_recovers_the_scale_of_gaussian_errors():
     rng = np.random.default_rng(0)
     for _ in range(cfg.calib_window):
         a, c = rng.standard_normal(2) * 3.0
-        cal.add(np.array([5.0, 115.0]), np.array([a * a + c * c] * 2))
+        cal.add(np.array([5.0, 115.0]), a, c, 1.0, 1.0)
     f = cal.factors()
     assert f[0] == pytest.approx(3.0, rel=0.15) and f[-1] == pytest.approx(3.0, rel=0.15)
     assert np.all(f[1:-1] >= cfg.young_inflation)   # buckets without data: young, wide
@@ -188,5 +188,24 @@ def test_unknown_current_widens_by_the_gps_minus_log_speed():
 def test_calibrator_counts_hindcasts_not_their_nodes():
     """Five nodes of one hindcast in one bucket are one point (the bucket's last)."""
     cal = Calibrator(CorridorConfig(), 120.0)
-    cal.add(np.array([1.0, 3.0, 5.0, 7.0, 9.0, 15.0]), np.array([1.0, 4.0, 2.0, 0.5, 3.0, 7.0]))
-    assert list(cal.d2[0]) == [3.0] and list(cal.d2[1]) == [7.0] and cal.n_scored == 2
+    cal.add(np.array([1.0, 3.0, 5.0, 7.0, 9.0, 15.0]), np.array([1.0, 4.0, 2.0, 0.5, 3.0, 7.0]), 0.0, 1.0, 1.0)
+    assert [p[0] for p in cal.pts[0]] == [9.0] and [p[0] for p in cal.pts[1]] == [49.0] and cal.n_scored == 2
+
+
+def test_calibration_scales_the_model_spread_not_the_current_and_counts_divergence_as_a_miss():
+    """Errors of a model spread of 1 m and a current spread of 2 m per axis (2-D Gaussian of
+    variance 1 f^2 + 4 per axis, f = 3): the factor solved for the model spread alone is 3
+    (a factor of the combined spread would be sqrt(13 / 5) = 1.6, widening the corridor where
+    the current dominates and narrowing it where the model does). A hindcast whose nominal
+    member diverged (nan error) is a miss: a few of them raise the factor to the maximum."""
+    cfg = CorridorConfig()
+    cal = Calibrator(cfg, 120.0)
+    rng = np.random.default_rng(3)
+    for _ in range(cfg.calib_window):
+        a, c = rng.standard_normal(2) * math.sqrt(9.0 + 4.0)
+        cal.add(np.array([115.0]), a, c, 1.0, 1.0, 2.0)
+    assert cal.factors()[-1] == pytest.approx(3.0, rel=0.2)
+    for _ in range(cfg.calib_window // 10):
+        cal.add(np.array([115.0]), math.nan, math.nan, 1.0, 1.0, 2.0)
+    assert cal.factors()[-1] == cfg.inflation_max
+    assert cal.factors(0.5)[-1] == pytest.approx(3.0, rel=0.35)   # misses beyond the median

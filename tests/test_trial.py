@@ -96,3 +96,13 @@ def test_status_line_shows_corridor_and_rudder_advice():
     pipe = SimpleNamespace(last_prediction=p, model=None, current=no_current, sway_source="log", unclocked=0)
     text = status_text(pipe, {"nmea": 10.0})
     assert f"+-{p.cross_hw_m[-1]:.0f} m across" in text and "rudder max P 12 S -1 deg" in text
+
+
+def test_no_rudder_advice_for_a_boat_steered_by_differential_thrust():
+    """A skid-steer boat has no rudder: its advice is not known, never a rudder angle."""
+    from companion.core.state import ShipState
+    from companion.predict.roll_advice import advise
+    s = ShipState(t_s=1.0, diff_thrust=0.1, valid=frozenset({"diff_thrust"}))
+    assert s.steering == "diff_thrust"
+    a = advise(None, s, None, None, None, 0.0, 5.0)
+    assert math.isnan(a.port_deg) and math.isnan(a.stbd_deg) and a.limit_deg == 5.0

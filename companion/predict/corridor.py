@@ -29,16 +29,19 @@ deviations (axes: the nominal course over ground there) times ``k = sqrt(-2 ln(1
 the true point lies inside the ellipse with these semi-axes with probability p (2-D Gaussian).
 
 **Calibration** (``Calibrator``): P under forgetting and a linear model on a nonlinear ship are
-over-confident, so the spread is multiplied by a factor measured on the ship's own track:
-every ``calib_every_s`` the ensemble of the publication about one horizon ago is re-run over
-the rudder, RPM and speed the ship really had since (a *hindcast*, with the current known now:
-the model is judged, not the current), and the squared Mahalanobis distance d^2 of the
-pre-filtered track from it is recorded per offset bucket, one point per hindcast and bucket
-(its nodes there are not independent); the factor for a bucket is sqrt(quantile_p(d^2) /
-chi2_2(p)), so that p of recent points fall inside. A bucket with too few hindcasts takes the
-larger of ``young_inflation`` and the nearest shorter bucket's factor: a young model draws a
-wide corridor, not a wrong narrow one. The max-roll interval is inflated by the same factor
-at the horizon.
+over-confident, so the model spread is multiplied by a factor measured on the ship's own track:
+every ``calib_every_H`` of the horizon the ensemble of the publication about one horizon ago is
+re-run over the rudder, RPM and speed the ship really had since (a *hindcast*, with the current
+known now: the model is judged, not the current), and the along- and cross-track errors of the
+pre-filtered track from it are recorded per offset bucket (``calib_buckets`` of the horizon),
+one point per hindcast and bucket (its nodes there are not independent), with the raw spreads.
+Per point the factor that puts it on the ellipse of probability p (the current's spread is not
+scaled); the bucket's factor is the p-quantile of these, so that p of recent points fall
+inside. A diverged hindcast is a miss. A bucket with too few hindcasts takes the larger of
+``young_inflation`` and the nearest shorter bucket's factor: a young model draws a wide
+corridor, not a wrong narrow one. The current estimate's change over each hindcast's horizon
+is the forward corridor's current spread (``Corridor.current_std``). The max-roll interval is
+inflated by its own factor from whole-horizon hindcasts.
 """
 
 from __future__ import annotations
@@ -77,8 +80,8 @@ class CorridorConfig:
                                             # or the GPS-minus-log speed if larger
     turn_rel: float = 0.02          # model-structure term: relative error of the heading change (turn_error)
     # calibration on the ship's own track (hindcasts)
-    calib_every_s: float = 2.5      # a hindcast every this many seconds
-    calib_bucket_s: float = 10.0    # offsets grouped in buckets this wide
+    calib_every_H: float = 1 / 48   # a hindcast every this share of the horizon (2.5 s of 120 s) ...
+    calib_buckets: int = 12         # ... its offsets grouped in this many buckets (10 s wide)
     calib_window: int = 120         # last N hindcasts per bucket (5 min)
     calib_min: int = 24             # fewer: the bucket is young (1 min of hindcasts)
     young_inflation: float = 1.5    # factor of a young bucket (at least)
@@ -99,6 +102,8 @@ class CorridorConfig:
             raise ValueError("corridor.step_LU and max_step_s must be > 0, max_steps >= 10")
         if not 0.0 <= self.turn_rel <= 1.0:
             raise ValueError("corridor.turn_rel must be in [0, 1] (a relative error of the turn), e.g. 0.02")
+        if not (0 < self.calib_every_H <= 1 and self.calib_buckets >= 1):
+            raise ValueError("corridor: 0 < calib_every_H <= 1 (a share of the horizon), calib_buckets >= 1")
         if not 1.0 <= self.young_inflation <= self.inflation_max or self.inflation_min <= 0:
             raise ValueError("corridor: 0 < inflation_min, 1 <= young_inflation <= inflation_max")
 
@@ -577,35 +582,69 @@ def _spread(run: EnsembleRun, roll_bias_rad: float, turn_rel: float = 0.0) -> Sp
 # ---- calibration ------------------------------------------------------------------------------
 
 class Calibrator:
-    """Inflation factors from hindcasts (module docstring): squared Mahalanobis distances of
-    the ship's own track from hindcast ensembles, per offset bucket, and the roll analogue."""
+    """Inflation factors from hindcasts (module docstring): per offset bucket the recent
+    hindcast points (squared along- and cross-track errors, raw model spreads and the current's
+    spread), and the roll analogue. The factor f scales the model spread only (the current's
+    displacement is sigma t exactly, ``half_width``), so it is solved for per point: the f
+    that puts the point on the ellipse of the probability asked for."""
 
     def __init__(self, cfg: CorridorConfig, horizon_s: float) -> None:
         self.cfg = cfg
-        self.nb = max(1, int(math.ceil(horizon_s / cfg.calib_bucket_s - 1e-9)))
-        self.d2: list[deque] = [deque(maxlen=cfg.calib_window) for _ in range(self.nb)]
+        self.nb = cfg.calib_buckets
+        self.bucket_s = float(horizon_s) / self.nb
+        # per bucket: rows (a^2, c^2, A^2, X^2, C^2) = errors and raw spreads along, across, current
+        self.pts: list[deque] = [deque(maxlen=cfg.calib_window) for _ in range(self.nb)]
         self.roll: deque = deque(maxlen=cfg.calib_window)
         self.n_scored = 0
         # factors per probability, kept until the next ``add`` (every prediction asks; only a
-        # hindcast changes them, and a quantile of a window costs ~40 us)
+        # hindcast changes them)
         self._factors: dict[float, np.ndarray] = {}
 
-    def add(self, t_off: np.ndarray, d2: np.ndarray) -> None:
-        """One hindcast's d^2 at its offsets: one point per bucket (its last offset there, the
-        one nearest where ``factor_at`` puts the bucket's factor), so a bucket's window counts
-        hindcasts, not their correlated nodes."""
-        last: dict[int, float] = {}
-        for t, d in zip(t_off, d2):
-            if t > 0 and math.isfinite(d):
-                last[min(self.nb - 1, int(t / self.cfg.calib_bucket_s - 1e-9))] = float(d)
-        self._factors.clear()
-        for b, d in last.items():
-            self.d2[b].append(d)
+    def add(self, t_off: np.ndarray, along_err_m: np.ndarray, cross_err_m: np.ndarray,
+            along_std_m: np.ndarray, cross_std_m: np.ndarray, current_std_m: np.ndarray | float = 0.0) -> None:
+        """One hindcast at its offsets: one point per bucket (its last offset there, the one
+        nearest where ``factor_at`` puts the bucket's factor), so a bucket's window counts
+        hindcasts, not their correlated nodes. A point the nominal member never reached (a
+        diverged hindcast: non-finite error) counts as a miss at any factor."""
+        t_off = np.asarray(t_off, float)
+        with np.errstate(all="ignore"):   # a diverged hindcast: squares overflow to inf
+            sq = np.square(np.broadcast_arrays(along_err_m, cross_err_m, along_std_m, cross_std_m,
+                                               current_std_m, t_off)[:5]).astype(float)
+        last: dict[int, int] = {}
+        for i, t in enumerate(t_off):
+            if t > 0:
+                last[min(self.nb - 1, int(t / self.bucket_s - 1e-9))] = i
+        for b, i in last.items():
+            self.pts[b].append(tuple(float(x) for x in sq[:, i]))
             self.n_scored += 1
+        if last:
+            self._factors.clear()
 
     def add_roll(self, d: float) -> None:
         if math.isfinite(d):
             self.roll.append(abs(d))
+
+    @staticmethod
+    def needed_factor2(pts: np.ndarray, chi2: float) -> np.ndarray:
+        """Per point (rows a^2, c^2, A^2, X^2, C^2) the smallest g = f^2 with
+        a^2 / (g A^2 + C^2) + c^2 / (g X^2 + C^2) <= chi2: 0 if the current's spread alone
+        holds it, inf for a non-finite error (a miss whatever the factor); an unbounded raw
+        spread holds its axis at any factor. The positive root of the quadratic in g."""
+        a2, c2, A, X, C = (np.array(pts[:, j], float) for j in range(5))
+        with np.errstate(all="ignore"):
+            miss = ~(np.isfinite(a2) & np.isfinite(c2) & ~np.isnan(A) & ~np.isnan(X) & np.isfinite(C))
+            for e, s in ((a2, A), (c2, X)):
+                unb = np.isinf(s)
+                e[unb], s[unb] = 0.0, 1.0
+            A, X = np.maximum(A, 1e-6), np.maximum(X, 1e-6)
+            al = chi2 * A * X
+            be = chi2 * C * (A + X) - a2 * X - c2 * A
+            ga = C * (chi2 * C - a2 - c2)
+            disc = np.sqrt(np.maximum(be * be - 4.0 * al * ga, 0.0))
+            g = np.where(be > 0, -2.0 * ga / (be + disc), (disc - be) / (2.0 * al))
+            g = np.where(a2 + c2 <= chi2 * C, 0.0, np.maximum(g, 0.0))
+        g[miss] = np.inf
+        return g
 
     def factors(self, probability: float | None = None) -> np.ndarray:
         """Inflation per bucket for ``probability`` (default the configured one): the factor
@@ -619,9 +658,11 @@ class Calibrator:
         chi2 = -2.0 * math.log(1.0 - p)
         out = np.empty(self.nb)
         prev = c.young_inflation
-        for b, q in enumerate(self.d2):
+        big = (10.0 * c.inflation_max) ** 2         # a miss: beyond any allowed factor
+        for b, q in enumerate(self.pts):
             if len(q) >= c.calib_min:
-                f = math.sqrt(float(np.quantile(np.fromiter(q, float), p)) / chi2)
+                g = np.minimum(self.needed_factor2(np.array(q), chi2), big)
+                f = math.sqrt(float(np.quantile(g, p)))
                 f = min(max(f, c.inflation_min), c.inflation_max)
             else:
                 f = max(prev, c.young_inflation)
@@ -634,7 +675,7 @@ class Calibrator:
 
     def factor_at(self, t_off: np.ndarray, probability: float | None = None) -> np.ndarray:
         f = self.factors(probability)
-        centres = (np.arange(self.nb) + 1.0) * self.cfg.calib_bucket_s
+        centres = (np.arange(self.nb) + 1.0) * self.bucket_s
         return np.interp(t_off, centres, f)
 
     def roll_factor(self, probability: float | None = None) -> float:
@@ -695,6 +736,9 @@ class Corridor:
         self._current = None                # the latest current estimate (hindcasts)
         self._scheme_val = "heun"
         self.n_hindcasts = 0
+        self.every_s = cfg.calib_every_H * pcfg.horizon_s   # hindcast cadence (scale-free)
+        # per hindcast: the current estimate's change from its publication to now, mean square per axis
+        self._cur_change: deque = deque(maxlen=cfg.calib_window)
         self.last: CorridorResult | None = None   # of the last published prediction (benches)
 
     def observe(self, state) -> None:
@@ -702,7 +746,7 @@ class Corridor:
         if h and state.t_s <= h[-1].t_s:
             h.clear()                       # time went back (a new log): start over
         h.append(state)
-        keep = self.pcfg.horizon_s + 2 * self.cfg.calib_every_s + 5.0
+        keep = self.pcfg.horizon_s + 2 * self.every_s + 5.0
         while h and h[0].t_s < state.t_s - keep:
             h.popleft()
 
@@ -755,13 +799,17 @@ class Corridor:
 
     def current_std(self, state, current) -> float:
         """1-sigma per axis of the current the path uses (the estimate, or none while it is
-        not valid): ``current_std_mps`` for an estimate, else the larger of a tidal current's
-        prior and the GPS-minus-log speed. Its displacement grows as sigma t exactly (the
-        kinematics add the current), so it is added to the calibrated model spread, not
-        drawn and scaled with it (``half_width``)."""
+        not valid). For an estimate: how much the estimate moved over one horizon (RMS per
+        axis over the recent hindcasts, which judge the model with the current known at the
+        end: what they cannot see is that change; an error the estimate keeps is in their
+        residuals), ``current_std_mps`` until ``calib_min`` of them. Without an estimate the
+        larger of a tidal current's prior and the GPS-minus-log speed. Its displacement grows
+        as sigma t exactly (the kinematics add the current), so it is added to the calibrated
+        model spread, not drawn and scaled with it (``half_width``)."""
         c = self.cfg
         if current is not None and current.valid:
-            return c.current_std_mps
+            ch = self._cur_change
+            return math.sqrt(sum(ch) / len(ch)) if len(ch) >= c.calib_min else c.current_std_mps
         return max(c.current_unknown_std_mps, gps_minus_log_mps(state))
 
     def run(self, state, model, ident, current, schedules: list[OrderSchedule],
@@ -816,10 +864,10 @@ class Corridor:
             return pred
         self._pubs.append(_Pub(state.t_s, state, self._ep, current))
         self._current = current
-        while self._pubs and self._pubs[0].t_s < state.t_s - self.pcfg.horizon_s - 2 * self.cfg.calib_every_s:
+        while self._pubs and self._pubs[0].t_s < state.t_s - self.pcfg.horizon_s - 2 * self.every_s:
             self._pubs.popleft()
         if state.t_s >= self._next_hind:
-            self._next_hind = state.t_s + self.cfg.calib_every_s
+            self._next_hind = state.t_s + self.every_s
             self.hindcast(state.t_s)
         sp, _ = res
         t_off = np.array([q[0] for q in pred.path])
@@ -839,7 +887,7 @@ class Corridor:
             return False
         pub = pubs[0]
         span = t_now - pub.t_s
-        if span < self.cfg.calib_bucket_s:
+        if span < self.calib.bucket_s:
             return False
         hs = [s for s in hist if s.t_s >= pub.t_s - 1e-6]
         ts = np.array([s.t_s for s in hs])
@@ -860,8 +908,17 @@ class Corridor:
         inp = InputTrack(d[None], dsq[None], nn[None], st0.ok("n_abs_n_rpm2"))
         # the model is judged, not the current: the best estimate known now (hindsight)
         cur_now = self._current if self._current is not None else pub.current
-        cur_std = (self.cfg.current_std_mps if cur_now is not None and cur_now.valid
-                   else self.cfg.current_unknown_std_mps) * nodes
+        if cur_now is not None and cur_now.valid:
+            # hindsight current: its residual error is the model's to explain (f); its change
+            # since the publication is the forward corridor's current term (``current_std``)
+            cur_std = np.zeros_like(nodes)
+            was = pub.current
+            if was is not None and was.valid:
+                ch = 0.5 * ((was.vn_mps - cur_now.vn_mps) ** 2 + (was.ve_mps - cur_now.ve_mps) ** 2)
+                if math.isfinite(ch):
+                    self._cur_change.append(ch)
+        else:
+            cur_std = self.cfg.current_unknown_std_mps * nodes
         if cur_now is not None and not cur_now.valid and math.isfinite(cur_now.vn_mps) \
                 and math.isfinite(cur_now.ve_mps):
             cur_now = dataclasses.replace(cur_now, valid=True)   # the raw estimate beats none
@@ -874,12 +931,10 @@ class Corridor:
         de = e_true - sp.nominal.east_m[0, 0]
         vn, ve = sp.nominal.vn_mps[0, 0], sp.nominal.ve_mps[0, 0]
         spd = np.maximum(np.hypot(vn, ve), 1e-6)
-        with np.errstate(all="ignore"):  # a diverged hindcast gives inf/nan, which add() passes over
+        with np.errstate(all="ignore"):  # a diverged hindcast gives inf/nan: a miss (Calibrator.add)
             a = (dn * vn + de * ve) / spd
             c = (-dn * ve + de * vn) / spd
-            d2 = a ** 2 / np.maximum(sp.along_std_m[0] ** 2 + cur_std ** 2, 1e-6) \
-                + c ** 2 / np.maximum(sp.cross_std_m[0] ** 2 + cur_std ** 2, 1e-6)
-        self.calib.add(nodes, d2)
+        self.calib.add(nodes, a, c, sp.along_std_m[0], sp.cross_std_m[0], cur_std)
         phi = np.degrees(col("phi_rad"))
         if np.all(np.isfinite(phi)) and not sp.roll_diverged[0] and span >= 0.9 * H:
             # max roll is judged on whole horizons only: a short window says little of it

@@ -38,7 +38,10 @@ NONE_SAFE = -1.0   # even midships the upper max-roll bound reaches the limit (a
 
 def advise(stage, state, model, ident, current, rudder_rate_radps: float, limit_deg: float,
            steps: int = 7) -> RudderAdvice:
-    """Rudder advice from ``state`` (``stage`` a ``companion.predict.corridor.Corridor``)."""
+    """Rudder advice from ``state`` (``stage`` a ``companion.predict.corridor.Corridor``); not
+    known (nan) for a boat steered by differential thrust: it has no rudder to advise."""
+    if state.steering == "diff_thrust":
+        return RudderAdvice(state.t_s, limit_deg, math.nan, math.nan)
     pcfg = stage.pcfg
     n_rud = max(1, len(state.rudders_rad))
     lim = pcfg.rudder_limit_deg
