@@ -32,7 +32,8 @@ def replay(cfg, paths, progress: bool = True, ident_state: dict | None = None,
         web = WebSink(cfg)   # WebAddressError (a ValueError): one line from the CLI
     pipe = Pipeline(cfg, ident_state)
     try:
-        sinks = Sinks(cfg.outputs, sysid=cfg.links.sysid or 1)
+        # no MAVLink advisory encoder: a replay has no link to send PREDPATH / NAMED_VALUE_FLOAT on
+        sinks = Sinks(cfg.outputs, sysid=cfg.links.sysid or 1, mavlink=False)
     except BaseException:
         if web is not None:
             web.close()

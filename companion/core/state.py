@@ -54,7 +54,7 @@ class ShipState:
 
     def ok(self, *names: str) -> bool:
         """True when every named field is valid (and finite)."""
-        return all(n in self.valid for n in names)
+        return self.valid.issuperset(names)
 
     @property
     def steering(self) -> str:

@@ -81,7 +81,18 @@ class ClockGuard:
         if not math.isfinite(t_src) or (t_rx is not None and not math.isfinite(t_rx)):
             self._count("non_finite")
             return ClockVerdict(None, f"TIME: {key} time not finite, dropped")
-        tr = self._tracks.setdefault(key, _Track())
+        tr = self._tracks.get(key)
+        if tr is None:
+            tr = self._tracks[key] = _Track()
+        elif t_rx is None and tr.cand_src is None and tr.last_src is not None:
+            # the common case (no receive time, no candidate): _unexplained and _accept inline
+            d_src = t_src - tr.last_src
+            if not (d_src < -self.tolerance_s or d_src > self.max_jump_s):
+                tr.last_src, tr.last_rx = t_src, None
+                t = t_src + tr.shift_s
+                if self.t_max is None or t > self.t_max:
+                    self.t_max = t
+                return ClockVerdict(t)
         if not self._unexplained(tr, t_src, t_rx):
             if tr.cand_src is not None:
                 self._count("outlier")   # the old base continued: the candidate was one bad time

@@ -548,6 +548,8 @@ class PreFilter:
             if not self._buf:
                 return out
             self._k = math.ceil(self._buf[0][0] / h)
+        if self._k * h > t_now:
+            return out      # most calls: the next grid instant is not due yet
         buf = self._buf
         i = 0
         # Bounded: a gap longer than clock_jump_s restarts the grid, so one poll emits at most

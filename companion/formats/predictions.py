@@ -77,10 +77,12 @@ class Prediction:
 
 
 def _r(x: float, dec: int) -> float | None:
-    if x is None or not math.isfinite(x):
+    if x is None:
         return None
     v = round(float(x), dec)
-    return 0.0 if v == 0.0 else v  # no "-0.0"
+    if v - v != 0.0:    # nan or +-inf (a finite number stays finite when rounded)
+        return None
+    return v + 0.0      # no "-0.0" (-0.0 + 0.0 is 0.0; any other v + 0.0 is v)
 
 
 def to_json_obj(p: Prediction) -> dict:

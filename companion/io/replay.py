@@ -201,7 +201,7 @@ def iter_records(paths: Iterable[str | Path], stats: dict | None = None) -> Iter
     """All records of all files, merged in time order (stable: file order, then line order)."""
     streams = []
     k_nmea = 0
-    for i, p in enumerate(paths):
+    for p in paths:
         path = Path(p)
         if not path.is_file():
             raise ReplayError(f"no such log file: {path} (give a .tlog or an NMEA log path)")
@@ -210,9 +210,17 @@ def iter_records(paths: Iterable[str | Path], stats: dict | None = None) -> Iter
         else:
             it = iter_nmea_log(path, f"nmea{k_nmea}")
             k_nmea += 1
-        streams.append(((r.t_s, i, j, r) for j, r in enumerate(it)))
-    for _t, _i, _j, rec in heapq.merge(*streams, key=lambda x: (x[0], x[1], x[2])):
+        streams.append(it)
+    if len(streams) == 1:    # one file: its own order (the merge's key is for several)
+        yield from streams[0]
+        return
+    keyed = [_keyed(i, it) for i, it in enumerate(streams)]
+    for _t, _i, _j, rec in heapq.merge(*keyed, key=lambda x: (x[0], x[1], x[2])):
         yield rec
+
+
+def _keyed(i: int, records: Iterator[Record]) -> Iterator[tuple[float, int, int, Record]]:
+    return ((r.t_s, i, j, r) for j, r in enumerate(records))
 
 
 __all__ = ["Record", "ReplayError", "iter_nmea_log", "iter_records", "iter_tlog"]

@@ -898,8 +898,8 @@ class Corridor:
         tq = pub.t_s + nodes
 
         def col(name, default=math.nan):
-            return np.interp(tq, ts, np.array([getattr(s, name) if math.isfinite(getattr(s, name)) else default
-                                               for s in hs]))
+            vals = [getattr(s, name) for s in hs]
+            return np.interp(tq, ts, np.array([v if math.isfinite(v) else default for v in vals]))
         d = col("diff_thrust" if st0.steering == "diff_thrust" else "delta_rad", 0.0)
         dsq = col("delta_sq_rad2")
         if not np.all(np.isfinite(dsq)):
