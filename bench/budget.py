@@ -213,6 +213,73 @@ def measure_replay(tlog: Path, corridor: bool | None, profile: bool = False) -> 
     return out["log_s"] / cpu, text
 
 
+# (label, class path, method): disjoint stages of a replay (none calls another), CPU time
+# inclusive of what each calls; the rest is the log reading and the pipeline's own dispatch
+_STAGES = (
+    ("parse: NMEA sentences, MAVLink messages -> measurements", "companion.inputs.nmea.NmeaParser", "parse"),
+    ("", "companion.inputs.mavlink.MavlinkDecoder", "decode"),
+    ("pre-filter: gating, Kalman chains, states on the grid", "companion.filter.prefilter.PreFilter", "add"),
+    ("", "companion.filter.prefilter.PreFilter", "poll"),
+    ("identification (5 Hz ELS, convergence, skill)", "companion.ident.identify.Identifier", "update"),
+    ("current estimate / observer", "companion.filter.current.CurrentEstimator", "update"),
+    ("model snapshot (1 Hz)", "companion.ident.identify.Identifier", "snapshot"),
+    ("prediction, 120 s (1 Hz)", "companion.predict.predictor.Predictor", "predict"),
+    ("corridor, advice (trust stage)", "companion.predict.trust.TrustStage", "publish"),
+    ("outputs (predictions JSON, sinks)", "companion.engine.sinks.Sinks", "handle"),
+)
+
+
+def replay_stages(tlog: Path, corridor: bool | None) -> list[tuple[str, float]]:
+    """CPU ms per simulated second of each replay stage (``_STAGES``; the methods wrapped with
+    ``time.process_time`` for one replay, about 1 us of timer per call counted in them), and
+    the rest: reading and decoding the log, the clock guard and the pipeline's dispatch."""
+    import importlib
+
+    from companion.app.replay_run import replay
+    from companion.io.replay import iter_records
+
+    acc: dict[str, float] = {}
+    saved = []
+    label = ""
+    for name, path, meth in _STAGES:
+        label = name or label
+        mod, cls_name = path.rsplit(".", 1)
+        cls = getattr(importlib.import_module(mod), cls_name)
+        fn = getattr(cls, meth)
+        saved.append((cls, meth, fn))
+
+        def timed(*a, _fn=fn, _label=label, **k):
+            t0 = CPU()
+            try:
+                return _fn(*a, **k)
+            finally:
+                acc[_label] = acc.get(_label, 0.0) + CPU() - t0
+        setattr(cls, meth, timed)
+    cfg = Config()
+    if corridor is not None:
+        cfg.corridor.enabled = corridor
+    try:
+        with tempfile.TemporaryDirectory(prefix="budget_stages_") as td:
+            cfg.outputs.predictions = str(Path(td) / "replay.jsonl")
+            c0 = CPU()
+            out = replay(cfg, [tlog], progress=False)
+            total = CPU() - c0
+    finally:
+        for cls, meth, fn in saved:
+            setattr(cls, meth, fn)
+    c0 = CPU()
+    for _ in iter_records([tlog]):   # the log alone, read and decoded as the replay does
+        pass
+    read = CPU() - c0
+    per_s = 1e3 / out["log_s"]
+    rows = [(k, v * per_s) for k, v in acc.items()]
+    rows.append(("log reading + MAVLink decoding (pymavlink), alone", read * per_s))
+    rows.append(("the rest: clock guard, events, the pipeline's dispatch",
+                 (total - read - sum(acc.values())) * per_s))
+    rows.append(("total", total * per_s))
+    return rows
+
+
 def _wait_stable(path: Path, quiet_s: float = 1.5, timeout_s: float = 30.0) -> None:
     """Until ``path`` has not grown for ``quiet_s`` (data still queued in the companion is not lost)."""
     last, t_last = -1, time.monotonic()
@@ -282,7 +349,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--udp-rates", default="5000,10000,20000", help="UDP sentence rates to try (per s)")
     ap.add_argument("--udp-seconds", type=float, default=3.0, help="seconds of sending per UDP rate")
     ap.add_argument("--only", default=",".join(SECTIONS), help=f"sections, comma-separated: {','.join(SECTIONS)}")
-    ap.add_argument("--profile-replay", action="store_true", help="print the replay's top cProfile entries")
+    ap.add_argument("--profile-replay", action="store_true",
+                    help="print the replay's CPU per stage and its top cProfile entries")
     a = ap.parse_args(argv)
     only = {s.strip() for s in a.only.split(",") if s.strip()}
     bad = only - set(SECTIONS)
@@ -294,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     corridors: list[bool | None] = [False, True] if has_corridor() else [None]
     ctag = {None: "", False: ", corridor off", True: ", corridor on"}
     rows: list[Row] = []
-    profile_text = ""
+    profile_text = stage_text = ""
     print(f"budget: {os.cpu_count()} CPUs, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
           f"{'' if has_corridor() else '; no corridor in this build'}", flush=True)
     with tempfile.TemporaryDirectory(prefix="budget_") as td:
@@ -318,6 +386,9 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(Row(f"replay, whole pipeline{ctag[corr]}", x, "x real time",
                                 300.0 if corr else 1000.0, ">=", f"{a.replay_minutes:g} min tlog, per CPU s"))
             if a.profile_replay:
+                for corr in corridors:
+                    stage_text += f"\nreplay{ctag[corr]}: CPU ms per simulated second by stage\n"
+                    stage_text += "".join(f"  {ms:7.3f}  {name}\n" for name, ms in replay_stages(tlog, corr))
                 _, profile_text = measure_replay(tlog, corridors[-1], profile=True)
         if "els" in only:
             rate = bench_els.identifier_updates_per_s(clock=CPU)
@@ -353,6 +424,8 @@ def main(argv: list[str] | None = None) -> int:
         b = f"{r.budget:,.3g}" if r.budget < 100 else f"{r.budget:,.0f}"
         print(f"| {r.figure} | {v} {r.unit} | {r.sense} {b} | {r.ratio:.2f} | {'yes' if r.meets else 'NO'} "
               f"| {r.note} |")
+    if stage_text:
+        print(stage_text)
     if profile_text:
         print("\nreplay, top cProfile entries by own time:")
         print(profile_text)
