@@ -5,8 +5,11 @@ machine, each with its ratio to the budget (ratio <= 1 meets it for "<=" rows, >
     .venv/bin/python bench/budget.py --minutes 10   # the full live measure
     .venv/bin/python bench/budget.py --only predict,els --profile-replay
 
-Rows: live CPU of ``companion run`` at 1x with NMEA (UDP) + MAVLink (TCP) from ``sim-bridge`` (from
-/proc/<pid>/stat over the window, after a warm-up); its peak resident memory (VmHWM); ``companion
+Rows: live CPU of ``companion run`` at 1x with NMEA (UDP) + MAVLink (TCP) from ``sim-bridge`` (the
+companion process alone, all its threads, user + system: utime + stime of /proc/<pid>/stat over the
+window, after a warm-up; the bridge runs niced and is reported beside it; the note splits the
+companion's CPU by thread from /proc/<pid>/task/*/schedstat, with their wake-ups per second); its
+peak resident memory (VmHWM); ``companion
 --help`` start-up (best of 5); ``companion replay`` of a bridge-made tlog in x real time; full
 identifier updates/s and one MISO update against padasip in the same run; ms per 120 s prediction
 with the identified model; NMEA parse + pre-filter sentences/s; and the highest rate of one
@@ -120,6 +123,34 @@ class LiveFigures(NamedTuple):
     bridge_cpu_pct: float
     hwm_mb: float
     predictions: int
+    threads: str = ""    # CPU % and wake-ups/s per thread of the companion
+
+
+def _threads(pid: int) -> dict[int, tuple[str, float, int]]:
+    """Per thread of ``pid``: (name, CPU s from schedstat (ns, exact), context switches)."""
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        base = f"/proc/{pid}/task/{tid}"
+        try:
+            with open(f"{base}/comm") as fh:
+                name = fh.read().strip()
+            with open(f"{base}/schedstat") as fh:
+                run_s = int(fh.read().split()[0]) / 1e9
+            with open(f"{base}/status") as fh:
+                switches = sum(int(ln.split()[1]) for ln in fh if "ctxt_switches" in ln)
+        except (OSError, ValueError, IndexError):
+            continue  # a thread that ended meanwhile
+        out[int(tid)] = ("main" if int(tid) == pid else name, run_s, switches)
+    return out
+
+
+def _thread_note(before: dict, after: dict, wall_s: float) -> str:
+    parts = []
+    for tid, (name, run_s, sw) in sorted(after.items()):
+        if tid in before:
+            _, run0, sw0 = before[tid]
+            parts.append(f"{name} {100.0 * (run_s - run0) / wall_s:.2f} % {(sw - sw0) / wall_s:.0f}/s")
+    return ", ".join(parts)
 
 
 def measure_live(window_s: float, warmup_s: float, corridor: bool | None, tmp: Path) -> LiveFigures:
@@ -131,7 +162,7 @@ def measure_live(window_s: float, warmup_s: float, corridor: bool | None, tmp: P
     cfg = _config_toml(tmp / f"live{tag}.toml", tmp / f"model{tag}.json", corridor)
     total_s = warmup_s + window_s
     bridge = subprocess.Popen(
-        [sys.executable, "-m", "sim_bridge", "run", "--scenario", "thesis", "--rudder-limit", "20",
+        ["nice", "-n", "10", sys.executable, "-m", "sim_bridge", "run", "--scenario", "thesis", "--rudder-limit", "20",
          "--duration", f"{total_s + 60:g}", "--realtime", "--nmea-out", f"udpout:127.0.0.1:{nmea_port}",
          "--mavlink-out", f"tcpin:127.0.0.1:{mav_port}"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -146,9 +177,9 @@ def measure_live(window_s: float, warmup_s: float, corridor: bool | None, tmp: P
         time.sleep(warmup_s)
         if comp.poll() is not None or bridge.poll() is not None:
             raise RuntimeError("companion or bridge exited during the warm-up")
-        w0, c0, b0 = time.monotonic(), _proc_cpu_s(comp.pid), _proc_cpu_s(bridge.pid)
+        w0, c0, b0, t0 = time.monotonic(), _proc_cpu_s(comp.pid), _proc_cpu_s(bridge.pid), _threads(comp.pid)
         time.sleep(window_s)
-        w1, c1, b1 = time.monotonic(), _proc_cpu_s(comp.pid), _proc_cpu_s(bridge.pid)
+        w1, c1, b1, t1 = time.monotonic(), _proc_cpu_s(comp.pid), _proc_cpu_s(bridge.pid), _threads(comp.pid)
         hwm_kb = _proc_status_kb(comp.pid, "VmHWM")
     finally:
         if comp is not None:
@@ -156,7 +187,8 @@ def measure_live(window_s: float, warmup_s: float, corridor: bool | None, tmp: P
         _stop(bridge)
     n_pred = sum(1 for _ in open(pred)) if pred.exists() else 0
     wall = w1 - w0
-    return LiveFigures(100.0 * (c1 - c0) / wall, 100.0 * (b1 - b0) / wall, hwm_kb / 1024.0, n_pred)
+    return LiveFigures(100.0 * (c1 - c0) / wall, 100.0 * (b1 - b0) / wall, hwm_kb / 1024.0, n_pred,
+                       _thread_note(t0, t1, wall))
 
 
 def _wait_udp_bound(port: int, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
@@ -328,10 +360,13 @@ def measure_udp(rates_hz: tuple[float, ...], seconds: float, tmp: Path) -> list[
             for k in range(0, n, burst):
                 for line in lines[k:k + burst]:
                     tx.sendto(line, ("127.0.0.1", port))
+                t_last = time.perf_counter()
                 due = t0 + (k + burst) / rate
                 while time.perf_counter() < due:
                     pass
-            send_s = time.perf_counter() - t0
+            # the rate achieved: n - burst datagrams after the first burst, over the time to
+            # the last one (not counting the idle tick after it, which made 20,000/s read 19,980)
+            send_s = (t_last - t0) * n / max(1, n - burst)
             _wait_stable(cap)  # the last datagrams through the loop and into the capture
         finally:
             tx.close()
@@ -346,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=1.0, help="live CPU window (default 1; the full measure: 10)")
     ap.add_argument("--warmup-s", type=float, default=15.0, help="live warm-up before the window (default 15)")
     ap.add_argument("--replay-minutes", type=float, default=30.0, help="simulated minutes of the replayed tlog")
-    ap.add_argument("--udp-rates", default="5000,10000,20000", help="UDP sentence rates to try (per s)")
+    ap.add_argument("--udp-rates", default="5000,10000,20000,30000", help="UDP sentence rates to try (per s)")
     ap.add_argument("--udp-seconds", type=float, default=3.0, help="seconds of sending per UDP rate")
     ap.add_argument("--only", default=",".join(SECTIONS), help=f"sections, comma-separated: {','.join(SECTIONS)}")
     ap.add_argument("--profile-replay", action="store_true",
@@ -370,8 +405,8 @@ def main(argv: list[str] | None = None) -> int:
         if "live" in only:
             for corr in corridors:
                 lf = measure_live(60.0 * a.minutes, a.warmup_s, corr, tmp)
-                note = (f"{a.minutes:g} min window; bridge {lf.bridge_cpu_pct:.1f} %; "
-                        f"{lf.predictions} predictions")
+                note = (f"{a.minutes:g} min window; bridge (niced) {lf.bridge_cpu_pct:.1f} %; "
+                        f"{lf.predictions} predictions; by thread: {lf.threads}")
                 rows.append(Row(f"live CPU at 1x, NMEA + MAVLink{ctag[corr]}", lf.cpu_pct, "% of a core", 1.0,
                                 "<=", note))
                 rows.append(Row(f"resident memory (VmHWM), companion run{ctag[corr]}", lf.hwm_mb, "MB", 80.0,

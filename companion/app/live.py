@@ -41,6 +41,11 @@ log = logging.getLogger("companion")
 TICK_AFTER_S = 1.0  # with no input for this long, advance the estimator clock every so often
 SILENT_LINK_S = 10.0  # an input link that has delivered nothing for this long is told about once
 LOSS_REPORT_S = 60.0  # losses (receive drops, queue full, bad signatures) told at most this often
+# ``companion run`` takes its input in passes at most this often: each wake-up of a thread costs
+# tens of microseconds of CPU on a loaded board whatever it does, so the loop collects what the
+# readers stamped meanwhile (receive times are taken by the readers, not by the loop) instead of
+# waking for every line; outputs are at most this much later (predictions come once a second).
+PASS_PERIOD_S = 0.1
 
 REQUESTED_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD",
                       "SERVO_OUTPUT_RAW", "RPM", "SYSTEM_TIME")
@@ -50,12 +55,6 @@ def quantise_time(t_s: float) -> float:
     """The time a tlog record can carry exactly: whole microseconds, low two bits clear
     (they hold the link number). Feeding the pipeline this value makes live == replay."""
     return (int(round(t_s * 1e6)) & ~3) / 1e6
-
-
-
-
-
-
 
 
 class StatusLine:
@@ -112,11 +111,12 @@ class LiveSession:
     """One live run: the pipeline between the links and the sinks, driven by the scheduler.
 
     ``step(now)`` is one pass of the loop (wait for input at most until the next timer, feed
-    it, do what is due) so tests drive it with their own links and clock."""
+    it, do what is due) so tests drive it with their own links and clock. ``pass_period_s``
+    (wall clock, 0 in tests): a pass starts at least this long after the previous one."""
 
     def __init__(self, cfg, pipe: Pipeline, links: LiveLinks, sinks: Sinks, recorder: Recorder,
                  store: ModelStore | Path, status: StatusLine, clock: Callable[[], float] = time.time,
-                 signing_key: bytes | None = None) -> None:
+                 signing_key: bytes | None = None, pass_period_s: float = 0.0) -> None:
         self.cfg = cfg
         self.pipe = pipe
         self.links = links
@@ -140,6 +140,8 @@ class LiveSession:
         self._silent_told: set[str] = set()
         self._losses_told: dict[str, int] = {}
         self._next_loss_report = now
+        self.pass_period_s = pass_period_s
+        self._next_pass_mono = 0.0
 
     def _encoder(self, sysid: int):
         """Packs our commands (rate requests) as (sysid, COMPANION_COMPID), signed if asked."""
@@ -223,7 +225,8 @@ class LiveSession:
             dt = now - self._last_rate_s
             self.rates = {k: (self.counts[k] - self._last_counts[k]) / dt for k in self.counts}
             self._last_counts, self._last_rate_s = dict(self.counts), now
-            self.status.show(status_text(self.pipe, self.rates, self.links.losses()))
+            if not self.status.quiet:
+                self.status.show(status_text(self.pipe, self.rates, self.links.losses()))
 
     def _check_links(self, now: float) -> None:
         """Tell (log + STATUSTEXT, so also in the tlog) about an input link that never
@@ -249,6 +252,11 @@ class LiveSession:
     # -- the loop --------------------------------------------------------------------------
     def step(self) -> None:
         """Sleep on the links until input or the next timer; handle both."""
+        if self.pass_period_s > 0:
+            rest = self._next_pass_mono - time.monotonic()
+            if rest > 0:
+                time.sleep(rest)
+            self._next_pass_mono = time.monotonic() + self.pass_period_s
         timeout = self.sched.timeout_s(self.clock(), self._can_request())
         batch = self.links.wait(timeout)
         now = self.clock()
@@ -339,7 +347,8 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     pipe = _make_pipeline(cfg, store)
     if web is not None:
         web.bind(pipe)
-    session = LiveSession(cfg, pipe, links, sinks, recorder, store, StatusLine(quiet), signing_key=key)
+    session = LiveSession(cfg, pipe, links, sinks, recorder, store, StatusLine(quiet), signing_key=key,
+                          pass_period_s=PASS_PERIOD_S)
     old_term = old_hup = None
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, lambda _s, _f: stop.set())

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from companion.io.links import LinkUrlError, parse_url
 from companion.io.readers import Inbox, InputLink, Received, open_input
@@ -36,9 +36,8 @@ def check_urls(cfg) -> str | None:
     return None
 
 
-@dataclass(frozen=True)
-class Input:
-    """One received item with what the loop needs to route it."""
+class Input(NamedTuple):
+    """One received item with what the loop needs to route it (a tuple: one per line)."""
 
     t_rx_s: float
     kind: str         # "nmea" | "mavlink"

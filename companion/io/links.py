@@ -38,7 +38,12 @@ log = logging.getLogger("companion.io.links")
 
 MAX_BACKLOG_BYTES = 65536  # per TCP peer: ~2 s of a busy NMEA stream; beyond it drop, never stall
 RCVBUF_BYTES = 4 << 20     # asked for each UDP socket: a 10k sentences/s burst fits (kernel may cap)
-_SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40 if os.uname().sysname == "Linux" else None)
+_LINUX = os.uname().sysname == "Linux"
+_SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40 if _LINUX else None)
+# the kernel's receive time of each datagram (Linux SO_TIMESTAMPNS = SCM_TIMESTAMPNS, a timespec)
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if _LINUX else None)
+_TIMESPEC = struct.Struct("@ll")
+STAMP_SANITY_S = 5.0       # a kernel stamp further than this from time.time() is not used
 
 
 class LinkUrlError(ValueError):
@@ -169,7 +174,9 @@ def _readable(sock: socket.socket, timeout_s: float) -> bool:
 
 
 class _Udp(Transport):
-    """UDP socket with a large receive buffer and the kernel's drop counter (SO_RXQ_OVFL)."""
+    """UDP socket with a large receive buffer, the kernel's drop counter (SO_RXQ_OVFL) and
+    its receive time of each datagram (SO_TIMESTAMPNS, ``rx_stamp_s`` after each ``read``:
+    a reader may then read late without changing the times)."""
 
     datagrams = True
 
@@ -184,13 +191,10 @@ class _Udp(Transport):
         except OSError:
             pass
         self.rcvbuf_bytes = s.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-        self._ovfl = False
-        if _SO_RXQ_OVFL is not None:
-            try:
-                s.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
-                self._ovfl = True
-            except OSError:
-                pass
+        self._ovfl = self._option(s, _SO_RXQ_OVFL)
+        self.kernel_stamps = self._option(s, _SO_TIMESTAMPNS)
+        self.rx_stamp_s: float | None = None   # kernel receive time of the last datagram read
+        self._anc_bytes = socket.CMSG_SPACE(4) + socket.CMSG_SPACE(_TIMESPEC.size)
         s.bind(bind)
         s.setblocking(False)
         self.sock = s
@@ -198,15 +202,34 @@ class _Udp(Transport):
         self.connected = True
         self.peers: list[tuple[str, int]] = []
 
+    @staticmethod
+    def _option(s: socket.socket, opt: int | None) -> bool:
+        if opt is None:
+            return False
+        try:
+            s.setsockopt(socket.SOL_SOCKET, opt, 1)
+        except OSError:
+            return False
+        return True
+
     def _recv(self) -> tuple[bytes, tuple | None]:
-        if not self._ovfl:
+        if not (self._ovfl or self.kernel_stamps):
             data, peer = self.sock.recvfrom(65536)
             return data, peer
-        data, anc, _flags, peer = self.sock.recvmsg(65536, socket.CMSG_SPACE(4))
+        data, anc, _flags, peer = self.sock.recvmsg(65536, self._anc_bytes)
+        stamp = None
         for level, typ, cdata in anc:
-            if level == socket.SOL_SOCKET and typ == _SO_RXQ_OVFL and len(cdata) >= 4:
+            if level != socket.SOL_SOCKET:
+                continue
+            if typ == _SO_RXQ_OVFL and len(cdata) >= 4:
                 # the kernel's running count of datagrams dropped on this socket
                 self.rx_dropped = struct.unpack("I", cdata[:4])[0]
+            elif typ == _SO_TIMESTAMPNS and len(cdata) >= _TIMESPEC.size:
+                sec, nsec = _TIMESPEC.unpack_from(cdata)
+                stamp = sec + nsec * 1e-9
+        if stamp is not None and not abs(stamp - time.time()) <= STAMP_SANITY_S:
+            stamp = None   # not the realtime clock (an unknown platform's option numbers)
+        self.rx_stamp_s = stamp
         return data, peer
 
     def read(self, timeout_s: float = 0.0) -> bytes:
@@ -214,6 +237,7 @@ class _Udp(Transport):
             return b""
         if timeout_s > 0 and not _readable(self.sock, timeout_s):
             return b""
+        self.rx_stamp_s = None
         try:
             data, peer = self._recv()
         except (BlockingIOError, InterruptedError):

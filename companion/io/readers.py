@@ -2,7 +2,9 @@
 thread that blocks on its socket (``read`` with a timeout), cuts the bytes into NMEA lines or
 MAVLink messages (companion.io.framing) and puts ``Received(t_rx_s, link, payload)`` on a
 shared :class:`Inbox`. The live loop sleeps on ``Inbox.get(timeout)``: no polling, idle CPU
-near zero. ``t_rx_s`` is taken when the bytes arrive (``clock``, default ``time.time``).
+near zero. ``t_rx_s`` is taken when the bytes arrive (``clock``, default ``time.time``); on a
+UDP link with the default clock it is the kernel's receive time of the datagram, so that
+reader takes light traffic in passes (``DATAGRAM_HOLD_S``) without changing the times.
 
 Output-only links (extra MAVLink outputs, NMEA for chart plotters) get a reader too, with
 ``kind="discard"``: it keeps a TCP client reconnecting and a TCP server accepting, and throws
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -24,6 +27,12 @@ from companion.io.links import LinkUrl, Transport, open_link
 log = logging.getLogger("companion.io.readers")
 
 READ_TIMEOUT_S = 0.5  # how long a reader sleeps on its socket (also its stop latency)
+# A datagram link whose kernel stamps each datagram's receive time reads light traffic in
+# passes at most this often (every thread wake-up costs CPU, the times stay exact); inputs
+# then reach the loop up to this much later, well inside the pre-filter's hold-back (0.2 s).
+# A pass that finds HOLD_MAX_BURST datagrams or more waiting takes no pause (a flood).
+DATAGRAM_HOLD_S = 0.05
+HOLD_MAX_BURST = 32
 
 
 class Received(NamedTuple):
@@ -153,14 +162,27 @@ class InputLink:
             for m in self._mav.feed(data):
                 self._put(t, m)
 
+    def _take(self, data: bytes, kernel_stamps: bool) -> None:
+        stamp = getattr(self.transport, "rx_stamp_s", None) if kernel_stamps else None
+        t = self.clock() if stamp is None else stamp
+        self.last_rx_s = t
+        self._frame(data, t)
+
     def _run(self) -> None:
         tr = self.transport
+        # kernel receive times replace the reader's clock only when that is the real one
+        kernel = bool(getattr(tr, "kernel_stamps", False)) and self.clock is time.time
         while not self._stop.is_set():
             data = tr.read(READ_TIMEOUT_S)
             if data:
-                t = self.clock()
-                self.last_rx_s = t
-                self._frame(data, t)
+                self._take(data, kernel)
+                if kernel:
+                    n = 1
+                    while n < 100_000 and (data := tr.read(0.0)):  # what queued meanwhile
+                        self._take(data, kernel)
+                        n += 1
+                    if n < HOLD_MAX_BURST:
+                        self._stop.wait(DATAGRAM_HOLD_S)
             elif tr.finished:
                 if self._lines is not None:
                     for line in self._lines.flush():
@@ -169,11 +191,26 @@ class InputLink:
                 return
 
     def _run_guarded(self) -> None:
+        _name_os_thread(f"link-{self.name}")
         try:
             self._run()
         except Exception as e:  # noqa: BLE001 - a reader must never die silently
             self.transport._fail("reader stopped", e)
             self.finished = True
+
+
+def _name_os_thread(name: str) -> None:
+    """Give the calling thread ``name`` in the OS too (``top -H``, /proc/PID/task/TID/comm, the
+    budget bench's CPU per thread); Python < 3.14 leaves every thread named after the process."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(15, name.encode("ascii", "replace")[:15], 0, 0, 0)  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
 
 
 def open_input(url: str | LinkUrl, kind: str = "nmea", name: str | None = None, index: int = 0,
