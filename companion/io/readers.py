@@ -1,7 +1,7 @@
 """Reader threads for the live companion: each link (companion.io.links transport) gets one
 thread that blocks on its socket (``read`` with a timeout), cuts the bytes into NMEA lines or
 MAVLink messages (companion.io.framing) and puts ``Received(t_rx_s, link, payload)`` on a
-shared :class:`Inbox`. The live loop sleeps on ``Inbox.get(timeout)``: no polling, idle CPU
+shared :class:`Inbox`. The live loop sleeps on ``Inbox.get_batch(timeout)``: no polling, idle CPU
 near zero. ``t_rx_s`` is taken when the bytes arrive (``clock``, default ``time.time``); on a
 UDP link with the default clock it is the kernel's receive time of the datagram, so that
 reader takes light traffic in passes (``DATAGRAM_HOLD_S``) without changing the times.
@@ -14,10 +14,10 @@ away what the peers send.
 from __future__ import annotations
 
 import logging
-import queue
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -42,34 +42,45 @@ class Received(NamedTuple):
 
 
 class Inbox:
-    """The bounded queue all readers share. A full inbox (the loop stalled) drops the newest
-    item and counts it on the link that lost it; a file reader waits instead (a file has
-    no deadline)."""
+    """The bounded inbox all readers share. A reader puts what one read gave in one go (one
+    lock, at most one wake-up of the loop, however many lines or messages). A full inbox (the
+    loop stalled) drops the newest items and the link that lost them counts them; a file
+    reader waits for room instead (a file has no deadline)."""
 
     def __init__(self, maxsize: int = 100_000) -> None:
-        self.q: queue.Queue = queue.Queue(maxsize=maxsize)
+        self.maxsize = maxsize
+        self._items: deque[Received] = deque()
+        self._cond = threading.Condition(threading.Lock())
 
-    def get(self, timeout_s: float | None) -> Received | None:
-        """The next item, waiting at most ``timeout_s`` (None: nothing came)."""
-        try:
-            if timeout_s is not None and timeout_s <= 0:
-                return self.q.get_nowait()
-            return self.q.get(timeout=timeout_s)
-        except queue.Empty:
-            return None
+    def put(self, items: list[Received], wait_s: float = 0.0) -> int:
+        """Append ``items``, waiting at most ``wait_s`` for room; how many were taken (the
+        first ones: the rest did not fit)."""
+        with self._cond:
+            if wait_s > 0 and len(self._items) + len(items) > self.maxsize:
+                self._cond.wait_for(lambda: not self._items or len(self._items) + len(items) <= self.maxsize,
+                                    wait_s)
+            room = max(0, self.maxsize - len(self._items)) if self._items else max(self.maxsize, len(items))
+            taken = items if len(items) <= room else items[:room]
+            if taken:
+                self._items.extend(taken)
+                self._cond.notify_all()
+            return len(taken)
 
     def get_batch(self, timeout_s: float | None, max_items: int = 100_000) -> list[Received]:
-        """Everything available after waiting at most ``timeout_s`` for the first item."""
-        first = self.get(timeout_s)
-        if first is None:
-            return []
-        out = [first]
-        try:
-            while len(out) < max_items:
-                out.append(self.q.get_nowait())
-        except queue.Empty:
-            pass
-        return out
+        """Everything available (at most ``max_items``) after waiting at most ``timeout_s``
+        for the first item."""
+        with self._cond:
+            if not self._items and (timeout_s is None or timeout_s > 0):
+                self._cond.wait_for(lambda: self._items, timeout_s)
+            items = self._items
+            if len(items) <= max_items:
+                out = list(items)
+                items.clear()
+            else:
+                out = [items.popleft() for _ in range(max_items)]
+            if out:
+                self._cond.notify_all()   # a file reader waiting for room
+            return out
 
 
 class InputLink:
@@ -135,38 +146,35 @@ class InputLink:
         return [(r.t_rx_s, r.payload) for r in self.inbox.get_batch(0.0, max_items)]
 
     # -- the thread --------------------------------------------------------------------------
-    def _put(self, t: float, payload) -> None:
-        item = Received(t, self.index, payload)
-        if self._blocking_put:
-            while not self._stop.is_set():
-                try:
-                    self.inbox.q.put(item, timeout=0.2)
-                    self.items += 1
-                    return
-                except queue.Full:
-                    continue
+    def _put(self, items: list[Received]) -> None:
+        if not items:
             return
-        try:
-            self.inbox.q.put_nowait(item)
-            self.items += 1
-        except queue.Full:  # the loop stalled: drop the newest, count it
+        if self._blocking_put:
+            while items and not self._stop.is_set():
+                n = self.inbox.put(items, wait_s=0.2)
+                self.items += n
+                items = items[n:]
+            return
+        n = self.inbox.put(items)
+        self.items += n
+        if n < len(items):  # the loop stalled: the newest dropped, counted
             if self.dropped == 0:
                 log.warning("link %s: input queue full, dropping input", self.name)
-            self.dropped += 1
+            self.dropped += len(items) - n
 
-    def _frame(self, data: bytes, t: float) -> None:
+    def _frame(self, data: bytes, t: float) -> list[Received]:
+        k = self.index
         if self._lines is not None:
-            for line in self._lines.feed(data, datagram=self.transport.datagrams):
-                self._put(t, line)
-        elif self._mav is not None:
-            for m in self._mav.feed(data):
-                self._put(t, m)
+            return [Received(t, k, line) for line in self._lines.feed(data, datagram=self.transport.datagrams)]
+        if self._mav is not None:
+            return [Received(t, k, m) for m in self._mav.feed(data)]
+        return []
 
-    def _take(self, data: bytes, kernel_stamps: bool) -> None:
+    def _take(self, data: bytes, kernel_stamps: bool) -> list[Received]:
         stamp = getattr(self.transport, "rx_stamp_s", None) if kernel_stamps else None
         t = self.clock() if stamp is None else stamp
         self.last_rx_s = t
-        self._frame(data, t)
+        return self._frame(data, t)
 
     def _run(self) -> None:
         tr = self.transport
@@ -175,18 +183,24 @@ class InputLink:
         while not self._stop.is_set():
             data = tr.read(READ_TIMEOUT_S)
             if data:
-                self._take(data, kernel)
-                if kernel:
+                items = self._take(data, kernel)
+                if kernel:   # what queued meanwhile, handed on every HOLD_MAX_BURST datagrams
                     n = 1
-                    while n < 100_000 and (data := tr.read(0.0)):  # what queued meanwhile
-                        self._take(data, kernel)
+                    while (data := tr.read(0.0)):
+                        items += self._take(data, kernel)
                         n += 1
+                        if n % HOLD_MAX_BURST == 0:
+                            self._put(items)
+                            items = []
+                    self._put(items)
                     if n < HOLD_MAX_BURST:
                         self._stop.wait(DATAGRAM_HOLD_S)
+                else:
+                    self._put(items)
             elif tr.finished:
                 if self._lines is not None:
-                    for line in self._lines.flush():
-                        self._put(self.clock(), line)
+                    t = self.clock()
+                    self._put([Received(t, self.index, line) for line in self._lines.flush()])
                 self.finished = True
                 return
 

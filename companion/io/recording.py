@@ -16,12 +16,15 @@ which the live loop, hearing nothing, advanced the estimator clock (so stale sen
 flagged); replay advances at the same instants. These records only ever go to the log, never
 on a link. Messages we send are logged with
 link bits 3, as MAVProxy does. The writer is :class:`companion.formats.tlog.TlogWriter` (one write per
-record, unbuffered: a crash loses nothing already written).
+record, unbuffered: a crash loses nothing already written). The TUNNEL packets are packed by
+:func:`pack_tunnel`, byte for byte what pymavlink's ``MAVLink_tunnel_message.pack`` gives
+(tests/test_recording_pack.py) at a third of its cost: one per received NMEA line.
 """
 
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Callable
 from pathlib import Path
 
@@ -38,16 +41,39 @@ TUNNEL_TICK = 32802  # no payload: the live loop advanced the estimator clock wi
 OUT_LINK = 3
 
 
-def tunnel_nmea_messages(line: bytes, source_index: int) -> list:
-    """TUNNEL messages that carry one NMEA line (see the module docstring)."""
+def _tunnel_chunks(line: bytes) -> list[tuple[int, bytes]]:
+    """(payload_type, bytes) of the TUNNEL records that carry one NMEA line."""
     raw = line.rstrip(b"\r\n")
     chunks = [raw[i:i + 128] for i in range(0, len(raw), 128)] or [b""]
-    out = []
-    for k, c in enumerate(chunks):
-        ptype = TUNNEL_NMEA if k == len(chunks) - 1 else TUNNEL_NMEA_CONT
-        out.append(mavlink.MAVLink_tunnel_message(0, source_index & 0xFF, ptype, len(c),
-                                                  list(c.ljust(128, b"\0"))))
-    return out
+    last = len(chunks) - 1
+    return [(TUNNEL_NMEA if k == last else TUNNEL_NMEA_CONT, c) for k, c in enumerate(chunks)]
+
+
+def tunnel_nmea_messages(line: bytes, source_index: int) -> list:
+    """TUNNEL messages that carry one NMEA line (see the module docstring)."""
+    return [mavlink.MAVLink_tunnel_message(0, source_index & 0xFF, ptype, len(c), list(c.ljust(128, b"\0")))
+            for ptype, c in _tunnel_chunks(line)]
+
+
+_TUNNEL = mavlink.MAVLink_tunnel_message
+_TUNNEL_FIELDS = struct.Struct("<HBBB")      # payload_type, target_system, target_component, payload_length
+_V2_HEADER = struct.Struct("<BBBBBBBHB")     # magic, len, incompat, compat, seq, sysid, compid, msgid (24 bit)
+_TUNNEL_CRC_EXTRA = bytes([_TUNNEL.crc_extra])
+_CRC = struct.Struct("<H")
+
+
+def pack_tunnel(mav, payload_type: int, target_component: int, data: bytes) -> bytes:
+    """The TUNNEL (target_system 0) carrying ``data`` (<= 128 bytes) packed by encoder ``mav``,
+    exactly as ``MAVLink_tunnel_message(...).pack(mav)``: MAVLink 2 drops the payload's trailing
+    zero bytes (one kept), CRC-16/MCRF4XX with the message's CRC extra, pymavlink's ``x25crc``.
+    A signing encoder or MAVLink 1 goes through pymavlink itself."""
+    if mav.signing.sign_outgoing or mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+        return _TUNNEL(0, target_component, payload_type, len(data), list(data.ljust(128, b"\0"))).pack(mav)
+    payload = (_TUNNEL_FIELDS.pack(payload_type, 0, target_component, len(data)) + data).rstrip(b"\0") or b"\0"
+    head = _V2_HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                           _TUNNEL.id & 0xFFFF, _TUNNEL.id >> 16)
+    body = head + payload
+    return body + _CRC.pack(mavlink.x25crc(body[1:] + _TUNNEL_CRC_EXTRA).crc)
 
 
 class OutputGuard:
@@ -131,8 +157,9 @@ class Recorder:
         raw = line.encode("ascii", "replace") if isinstance(line, str) else bytes(line)
         tlog = self._tlog
         if tlog is not None:
-            for m in tunnel_nmea_messages(raw, source_index):
-                if self.tlog_guard.write(unix_s, lambda m=m: tlog.write_msg(unix_s, m, self._mav, link=0)):
+            for ptype, chunk in _tunnel_chunks(raw):
+                pkt = pack_tunnel(self._mav, ptype, source_index & 0xFF, chunk)
+                if self.tlog_guard.write(unix_s, lambda pkt=pkt: tlog.write_packet(unix_s, pkt, 0)):
                     self.records += 1
         cap = self._nmea
         if cap is not None:
@@ -144,8 +171,8 @@ class Recorder:
         """The live loop advanced the clock with no input (see TUNNEL_TICK)."""
         tlog = self._tlog
         if tlog is not None:
-            m = mavlink.MAVLink_tunnel_message(0, 0, TUNNEL_TICK, 0, [0] * 128)
-            if self.tlog_guard.write(unix_s, lambda: tlog.write_msg(unix_s, m, self._mav, link=0)):
+            pkt = pack_tunnel(self._mav, TUNNEL_TICK, 0, b"")
+            if self.tlog_guard.write(unix_s, lambda: tlog.write_packet(unix_s, pkt, 0)):
                 self.records += 1
 
     def close(self) -> None:
@@ -162,4 +189,5 @@ class Recorder:
         self.close()
 
 
-__all__ = ["OUT_LINK", "OutputGuard", "Recorder", "TUNNEL_NMEA", "TUNNEL_NMEA_CONT", "tunnel_nmea_messages"]
+__all__ = ["OUT_LINK", "OutputGuard", "Recorder", "TUNNEL_NMEA", "TUNNEL_NMEA_CONT", "pack_tunnel",
+           "tunnel_nmea_messages"]
