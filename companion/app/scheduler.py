@@ -13,11 +13,10 @@ on the wall clock, no I/O, so they are unit-tested with a fake clock.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 
-@dataclass(frozen=True)
-class Due:
+class Due(NamedTuple):   # one per loop pass: a tuple is the cheapest record
     tick: bool = False
     heartbeat: bool = False
     request: bool = False
