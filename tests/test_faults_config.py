@@ -57,3 +57,19 @@ def test_the_example_file_and_the_defaults_pass(tmp_path):
     p.write_text(example_toml())
     check_config(load_config(p))
     check_config(Config())
+
+
+def test_a_rudderless_boat_is_describable(tmp_path, capsys):
+    """``rudders = 0``: a skid-steer boat (two shafts) passes; one shaft, or a rudder servo map,
+    is refused in one line saying what to set."""
+    ok = tmp_path / "skid.toml"
+    ok.write_text("[ship]\nrudders = 0\nshafts = 2\n")
+    assert check_config(load_config(ok)).ship.rudders == 0
+    for toml, what in (("[ship]\nrudders = 0\n", "set shafts = 2"),
+                       ('[ship]\nrudders = 0\nshafts = 2\n[mavlink_in.servo]\nsteering = "rudder"\n',
+                        'set steering = "skid"')):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(toml)
+        assert main(["config", "--check", str(bad)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "ship.rudders = 0" in err[0] and what in err[0], err

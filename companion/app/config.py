@@ -36,7 +36,9 @@ class ShipConfig:
     length_m: float = 175.0        # prime-I normalisation length L (docs/design.md sec. 3)
     beam_m: float = 0.0            # the display's ship outline; 0: L / 6.9 (the containership's ratio)
     u0_mps: float = 7.0            # service speed U0
-    rudders: int = 1               # 2 for twin-rudder ships (eq. 2.1 superposition)
+    # 2 for twin-rudder ships (eq. 2.1 superposition); 0 for a rudderless boat steered by the
+    # differential thrust of its shafts (skid steer, docs/design.md sec. 2): shafts >= 2
+    rudders: int = 1
     shafts: int = 1
     # Sway through the water: unset = detected, from a transverse water-speed log (VBW) while
     # one is valid, else from the observer on GPS and the model (every MAVLink-only boat);
@@ -48,9 +50,12 @@ class ShipConfig:
             raise ValueError("ship.length_m and ship.u0_mps must be positive (e.g. length_m = 175.0)")
         if not 0 <= self.beam_m < self.length_m:
             raise ValueError("ship.beam_m must be 0 (L / 6.9) or positive and below length_m (e.g. beam_m = 25.4)")
-        if self.rudders not in (1, 2) or self.shafts not in (1, 2, 3, 4):
-            raise ValueError("ship.rudders must be 1 or 2 and ship.shafts 1..4 (a rudderless skid-steer boat: "
-                             "rudders = 1, shafts = 2; the steering by differential thrust is detected)")
+        if self.rudders not in (0, 1, 2) or self.shafts not in (1, 2, 3, 4):
+            raise ValueError("ship.rudders must be 0, 1 or 2 and ship.shafts 1..4 (a rudderless skid-steer boat: "
+                             "rudders = 0, shafts = 2)")
+        if self.rudders == 0 and self.shafts < 2:
+            raise ValueError("ship.rudders = 0 (no rudder) steers by the differential thrust of two shafts: "
+                             "set shafts = 2, or rudders = 1 for a boat with a rudder")
 
 
 @dataclass
@@ -119,6 +124,14 @@ class Config:
     predict: PredictConfig = field(default_factory=PredictConfig)
     corridor: CorridorConfig = field(default_factory=CorridorConfig)
     display: DisplayConfig = field(default_factory=DisplayConfig)
+
+    def __post_init__(self) -> None:
+        if self.ship.rudders == 0 and self.mavlink_in.servo.steering == "rudder":
+            raise ValueError('ship.rudders = 0 (no rudder) but mavlink_in.servo.steering = "rudder": '
+                             'set steering = "skid" (or "auto": detected from the servo functions)')
+        if self.ship.rudders == 0 and not self.prefilter.diff_thrust_steering:
+            raise ValueError("ship.rudders = 0 (no rudder) steers by differential thrust: "
+                             "set prefilter.diff_thrust_steering = true")
 
 
 def vessel_identity(cfg: Config, sysid: int | None = None) -> str:

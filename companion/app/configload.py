@@ -90,7 +90,8 @@ def from_dict(cls: type, data: dict, where: str = "") -> Any:
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as e:
-        raise ConfigError(f"[{where or cls.__name__}]: {e}") from None
+        # the whole file's cross-section checks name their keys themselves
+        raise ConfigError(f"[{where}]: {e}" if where else str(e)) from None
 
 
 def to_dict(obj: Any) -> dict:
