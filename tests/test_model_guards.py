@@ -47,6 +47,8 @@ def test_configured_rudder_limit_wins_and_default_until_seen():
 
 
 def test_usability_latch_sets_at_most_once_per_dwell_and_clears_at_once():
+    """The dwell runs from the last set: a model cleared soon after its publication comes back
+    once the dwell since that set is over, never twice within one dwell."""
     latch = UsabilityLatch(0.5, 1.0, dwell_s=250.0)
     for t in (0.0, 10.0):
         latch.judge(0.2, t)
@@ -54,13 +56,26 @@ def test_usability_latch_sets_at_most_once_per_dwell_and_clears_at_once():
     latch.judge(2.0, 20.0)
     latch.judge(2.0, 30.0)
     assert not latch.on and "worse than the fall-back" in latch.reason
-    for t in range(40, 280, 10):        # good again, but held off for the dwell
+    for t in range(40, 260, 10):        # good again, but held off for the dwell since the set at 10 s
         latch.judge(0.2, float(t))
         assert not latch.on and "held off" in latch.reason
-    latch.judge(0.2, 290.0)
+    latch.judge(0.2, 260.0)
     assert latch.on and latch.n_changes == 3
     latch.clear(300.0, "model path diverged")
     assert not latch.on and latch.reason == "not usable: model path diverged"
+    for t in range(310, 510, 10):       # the dwell since the set at 260 s
+        latch.judge(0.2, float(t))
+        assert not latch.on
+    latch.judge(0.2, 510.0)
+    assert latch.on and latch.n_changes == 5
+    # a verdict between the bands restarts the count
+    latch = UsabilityLatch(0.5, 1.0)
+    latch.judge_verdict(1, 0.0, "path", "", "")
+    latch.judge_verdict(0, 1.0, "path", "", "")
+    latch.judge_verdict(1, 2.0, "path", "", "")
+    assert not latch.on
+    latch.judge_verdict(1, 3.0, "path", "", "")
+    assert latch.on and latch.reason == "usable: path"
 
 
 @pytest.fixture(scope="module")

@@ -53,23 +53,25 @@ Surge (eq. 2.6) may take ``surge_terms`` too: ``vv`` (v^2, the hull's X_vv, miss
 and ``un`` (u |n|: thrust falls with the advance ratio, K_T = a - b J).
 
 Usability (``IdentifiedModel.usable``, what the predictor trusts) is a latch with hysteresis
-on a *simulation skill* check, not on the eigenvalues: a forgetting estimator on a nonlinear
-ship never stops moving its eigenvalues (the ``converged`` flag, eigenvalues steady over
-``converge_window_s``, is kept and reported, but it flickers there), and one-step residuals are
-dominated by sensor noise on differenced rates. Every ``usable_check_s`` the current model is
-run open loop over the last ``usable_window_s`` of recorded inputs (rudder, speed, and for
-surge the recorded v, r, n) from the recorded start state, the way the predictor uses it
-(eq. 4.18-4.19), and each output's RMS error is divided by that of persistence (the start state
-held, which is what CTRV does for the rates); the skill aggregates the path outputs v, r, u in
-prime-I units (``skill["all"]``; roll is reported, not judged: wave-driven roll is beyond a
-steering model), and a window that moved less than ``usable_min_change`` is not judged.
-Skill below ``usable_set_skill`` on two consecutive checks sets the latch; above
-``usable_clear_skill`` (worse than persistence, where the CTRV fall-back is the better
-predictor) on two consecutive checks, a divergence reset, or non-finite parameters clear it.
-Sensor noise adds to both errors alike and does not accumulate, so the check holds with noisy
-data. A model
-with a fast unstable mode about the present state (real part above ``usable_max_growth_1ps``)
-is not usable while it lasts.
+on checks of the model against the recorded past (docs/design.md sec. 5 "Publication"), not on
+the eigenvalues: a forgetting estimator on a nonlinear ship never stops moving its eigenvalues
+(the ``converged`` flag, eigenvalues steady over ``converge_window_s``, is kept and reported,
+but it flickers there), and one-step residuals are dominated by sensor noise on differenced
+rates. Every ``usable_check_s`` the current model is run open loop from a recorded state with
+the recorded inputs (rudder, speed, and for surge the shaft speed), the way the predictor uses
+it (eq. 4.18-4.19): the *skill* over the last ``usable_window_s``, each output's RMS error over
+that of persistence (the start state held, which is what CTRV does for the rates), aggregated
+over the path outputs v, r, u in prime-I units (``skill["all"]``; roll is reported, not
+judged: wave-driven roll is beyond a steering model); and the *hindcast* over the last
+``usable_hindcast_s`` (the prediction horizon): where the model's path and the constant-turn-
+rate arc ended against the sailed track, in L. A check is good when the skill is below
+``usable_set_skill`` or the path ties with the arc's (``usable_tie_L``), bad when the skill is
+above ``usable_clear_skill`` and the path is clearly worse (``usable_worse_rel``); a window that
+moved less than ``usable_min_change`` is not judged. Two good checks set the latch (at most
+once per ``usable_dwell_LU``); two bad ones, a divergence reset, non-finite parameters or a
+path the predictor refused clear it. Sensor noise adds to both errors alike and does not
+accumulate, so the checks hold with noisy data. A model with a fast unstable mode about the
+present state (real part above ``usable_max_growth_1ps``) is not usable while it lasts.
 
 Twin rudders/shafts: ``ShipState.delta_rad``, ``delta_sq_rad2`` and ``n_abs_n_rpm2`` are already
 the superposed inputs (eq. 2.1, 2.2), so nothing else is needed here. The lateral input column
@@ -81,6 +83,7 @@ thrust ``n_abs_n_rpm2``). Same ELS, same model definition; the status says which
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -100,7 +103,16 @@ from companion.ident.linear import (
     sensor_biases,
 )
 from companion.ident.model import STRUCTURES, IdentifiedModel, OutputEstimate, Structure, _ro, step_coefs
-from companion.ident.skill import ConvergenceTracker, StepRecord, SurgeRecord, UsabilityLatch, skill
+from companion.ident.skill import (
+    ConvergenceTracker,
+    Hindcast,
+    PathJudge,
+    StepRecord,
+    SurgeRecord,
+    UsabilityLatch,
+    hindcast,
+    skill,
+)
 from companion.ident.terms import LATERAL_TERMS, SURGE_EXTRA, surge_columns
 from companion.ident.windows import IntegratedWindow
 
@@ -117,6 +129,7 @@ SCALED: ScaledTable = {
     "surge_diff_window_s": (5.0 / _T0, 0, -1),        # 0.2 L/U0
     "usable_window_s": (30.0 / _T0, 0, -1),           # 1.2 L/U0
     "usable_check_s": (10.0 / _T0, 0, -1),            # 0.4 L/U0
+    "usable_hindcast_s": (120.0 / _T0, 0, -1),        # 4.8 L/U0, the prediction horizon
     "usable_max_growth_1ps": (0.01 * _T0, 0, 1),      # 0.25 per L/U0
 }
 # forgetting memories T_f = h / (1 - lambda) (docs/design.md sec. 5) in L/U0: the thesis'
@@ -181,11 +194,18 @@ class IdentConfig:
     surge_diff_window_s: float | None = None  # surge regression likewise; containership 5 s
     usable_window_s: float | None = None  # simulation-skill window (usability); containership 30 s
     usable_check_s: float | None = None   # ... run every this many seconds; containership 10 s
+    # the navigator's check (companion.ident.skill.hindcast): over the last usable_hindcast_s
+    # (the record so far while shorter) the model's path from the window's start ends no
+    # farther from the sailed track than the arc's + usable_tie_L (good), or farther than that
+    # and usable_worse_rel x the arc's (bad); with the skill (``_verdict``)
+    usable_hindcast_s: float | None = None  # containership 120 s (4.8 L/U0)
+    usable_tie_L: float = 0.03
+    usable_worse_rel: float = 1.5
     usable_set_skill: float = 0.5    # model / persistence RMS error below this (twice) sets usable
     usable_clear_skill: float = 1.0  # ... above this (twice: worse than persistence) clears it
     usable_min_change: float = 0.01  # prime-I RMS change (all outputs) a window needs to be judged
     usable_max_growth_1ps: float | None = None  # a mode growing faster than this is not usable; containership 0.01 1/s
-    usable_dwell_LU: float = 10.0    # at most one skill-driven usable/not-usable change per this many L/U0
+    usable_dwell_LU: float = 10.0    # set usable at most once per this many L/U0 (companion.ident.skill.UsabilityLatch)
     structure_switch_LU: float = 4.0  # the sensors support another structure for this long (L/U0) -> switch
     # Roll excitation (``RollExcitation``): the roll rows are identified only while the roll
     # angle's RMS about its slow mean is this many times the roll sensor's noise; below
@@ -411,6 +431,9 @@ class Identifier:
         self._conv = ConvergenceTracker(cfg.converge_window_s, cfg.converge_tol, cfg.min_converge_s)
         # usability: recent regression records for the simulation-skill check
         self._buf: deque[StepRecord] = deque()
+        self._keep_s = max(cfg.usable_window_s, cfg.usable_hindcast_s)
+        self._judge = PathJudge(cfg.usable_tie_L, cfg.usable_worse_rel)
+        self.hindcast: Hindcast | None = None
         self._lw = IntegratedWindow(cfg.diff_steps)
         self._sw = IntegratedWindow(cfg.surge_diff_steps)
         self._next_check = -math.inf
@@ -648,7 +671,7 @@ class Identifier:
         self.n_updates += 1
         buf = self._buf
         buf.append(StepRecord(state.t_s, prev.x, x_now, float(x[ns]), tau, prev.U_mps, srec))
-        while buf and buf[0].t_s < state.t_s - cfg.usable_window_s - 1e-9:
+        while buf and buf[0].t_s < state.t_s - self._keep_s - 1e-9:
             buf.popleft()
         if self.n_updates % max(1, int(round(1.0 / cfg.h_s))) == 0:
             self._track_convergence()
@@ -759,22 +782,46 @@ class Identifier:
         se = self.surge_est
         k = step_coefs(self.structure, [e.theta for e in self.est], [e.eps for e in self.est],
                        se.theta if se is not None else None)
-        self._skill, P, n = skill(k, self._buf, cfg.roll_row)
+        buf = self._buf
+        t0 = buf[-1].t_s - cfg.usable_window_s - 1e-9
+        start = next(i for i, rec in enumerate(buf) if rec.t_s >= t0)
+        tail = list(itertools.islice(buf, start, None)) if start else buf
+        self._skill, P, n = skill(k, tail, cfg.roll_row)
+        self.hindcast = hc = hindcast(k, buf, cfg.roll_row)
         # A window whose aggregate change is below usable_min_change (straight running, or
         # sensor noise alone) is not judged.
-        if P > n * cfg.usable_min_change ** 2:
+        if P > n * cfg.usable_min_change ** 2 or hc.moved > cfg.usable_min_change ** 2:
             sk = self._skill["all"]
             self._judged += 1
             if self._judged == 1 and self.warm_start.startswith("accepted") and not sk <= cfg.usable_clear_skill:
                 self._drop_warm_start(f"first check skill {sk:.2f} worse than the fall-back")
                 return
+            v = self._verdict(sk, hc)
+            what = f"skill {sk:.2f}, path {hc.model_L:.2f} L, arc {hc.arc_L:.2f} L"
             growing = not self._max_growth <= cfg.usable_max_growth_1ps
             if growing and not self._latch.on:
                 # a model with a fast unstable mode about the present state is not set usable
-                self._latch.judge(max(sk, cfg.usable_set_skill), self.t_s)
+                self._latch.judge_verdict(min(v, 0), self.t_s, what, "", "")
                 self._latch.reason = f"not usable: a mode grows at {self._max_growth:.3g}/s"
             else:
-                self._latch.judge(sk, self.t_s)
+                wait = f"needs {self._latch.n_confirm} checks with skill below {cfg.usable_set_skill:g} " \
+                       f"or a path within {cfg.usable_tie_L:g} L of the arc"
+                self._latch.judge_verdict(v, self.t_s, what, "worse than the fall-back", wait)
+
+    def _verdict(self, sk: float, hc: Hindcast) -> int:
+        """Good (+1) when either check says so: the recent rates are better than persistence
+        (skill below usable_set_skill), or the path over the hindcast ends no farther from the
+        sailed track than the arc's within the tie band. Bad (-1) only when both condemn the
+        model: the rate skill fails in a steady turn, where persistence of r is the exact
+        answer and the model's path is as good, and the long path may lose to a lucky arc over
+        helm reversals while the recent rates are right (bench/fleet.py, all ships)."""
+        cfg = self.cfg
+        path = self._judge.verdict(hc)
+        if path > 0 or sk < cfg.usable_set_skill:
+            return 1
+        if path < 0 and not sk <= cfg.usable_clear_skill:
+            return -1
+        return 0
 
     def _track_convergence(self) -> None:
         cfg = self.cfg

@@ -6,8 +6,12 @@
   state held, which is what the constant-turn-rate fall-back does for the rates). The path
   outputs v', r', u/U0 in prime-I units make the aggregate ``all``; roll rate is reported, not
   judged (wave-driven roll is beyond a steering model, and the path does not depend on it).
-- ``UsabilityLatch``: hysteresis on that skill: below the set level on two consecutive checks
-  sets it, above the clear level (worse than persistence) on two clears it.
+- ``hindcast``: the navigator's check over the prediction horizon: the model's path and the
+  constant-turn-rate arc from the window's start against the track the ship sailed, in L;
+  ``PathJudge`` says good (a tie with the arc or better), bad or neither.
+- ``UsabilityLatch``: hysteresis on the verdicts (companion.ident.identify combines the two
+  checks, docs/design.md sec. 5 "Publication"): two good checks set it, two bad ones clear
+  it, at most one set per dwell.
 - ``ConvergenceTracker``: eigenvalues steady over a window (reported; a forgetting estimator
   on a nonlinear ship never stops moving them, so usability does not rest on it).
 """
@@ -106,12 +110,130 @@ def skill(k: StepCoefs, buf, roll_row: str) -> tuple[dict[str, float], float, fl
     return out, P, len(buf)
 
 
+class Hindcast(NamedTuple):
+    """Where the model's and the arc's paths from the start of the window ended, against the
+    track the ship sailed (all through the water, in the start heading's frame), in L."""
+
+    model_L: float       # end-point distance of the model's path from the sailed track
+    arc_L: float         # ... of the constant-turn-rate arc's (the fall-back)
+    span_s: float        # the window's length
+    moved: float         # mean square change of the path outputs from the start (prime-I)
+
+
+def hindcast(k: StepCoefs, buf, roll_row: str) -> Hindcast:
+    """The navigator's check on the whole window ``buf`` (StepRecords): from its first
+    recorded state, the model run open loop with the recorded rudder (its own sway, yaw and,
+    with a surge model, speed; without one the start speed held, as the predictor does) and
+    the constant-turn-rate arc (start yaw rate, speed and drift angle held) are integrated to
+    paths, and so are the measured states (the sailed track through the water). Distances
+    are in L and times in tau = h U / L, so the check is scale-free (docs/design.md sec. 7b).
+    A model path that blows up ends infinitely far away."""
+    s = k.structure
+    states, outputs = s.states, s.outputs
+    outs = [states.index(o) for o in outputs]
+    iv = states.index("v") if "v" in states else -1
+    ir = states.index("r")
+    ip = states.index("p") if "p" in states else -1
+    iphi = states.index("phi") if "phi" in states else -1
+    trap = roll_row == "trapezoid"
+    L, U0 = s.length_m, s.u0_mps
+    U0sq = U0 * U0
+    g = U0sq / L
+    surge = s.surge == "nonlinear" and all(rec.surge is not None for rec in buf)
+    first = buf[0]
+    x = list(first.x_prev)
+    x0 = list(x)
+    pos = [("v", "p", "r", "phi").index(q) for q in states]
+    x4 = [0.0, 0.0, 0.0, 0.0]
+    cos, sin, sqrt = math.cos, math.sin, math.sqrt
+    Ua = first.U_mps
+    u = first.surge.u0_mps if surge else Ua
+    va0 = x0[iv] if iv >= 0 else 0.0
+    ra = x0[ir] * Ua / L                    # the arc's yaw rate (rad/s), held
+    ca, sa = sqrt(max(0.0, 1.0 - va0 * va0)), va0   # its course relative to the heading
+    # sailed track, arc, model: heading and position (in L)
+    pt = at = pm = 0.0
+    nt = et = na = ea = nm = em = 0.0
+    moved = 0.0
+    try:
+        for rec in buf:
+            dt = rec.tau * L / rec.U_mps
+            # the sailed track from the measured states (means over the step)
+            vt = 0.5 * (rec.x_prev[iv] + rec.x_now[iv]) if iv >= 0 else 0.0
+            dpsi = rec.tau * 0.5 * (rec.x_prev[ir] + rec.x_now[ir])
+            c = pt + 0.5 * dpsi
+            ut = sqrt(max(0.0, 1.0 - vt * vt))
+            nt += rec.tau * (ut * cos(c) - vt * sin(c))
+            et += rec.tau * (ut * sin(c) + vt * cos(c))
+            pt += dpsi
+            # the arc
+            da = ra * dt
+            c = at + 0.5 * da
+            step = Ua * dt / L
+            na += step * (ca * cos(c) - sa * sin(c))
+            ea += step * (ca * sin(c) + sa * cos(c))
+            at += da
+            # the model at its own speed
+            vm = x[iv] if iv >= 0 else 0.0
+            Um = u / sqrt(max(1e-6, 1.0 - vm * vm)) if surge else Ua
+            tau = dt * Um / L
+            for q, s_ in zip(pos, x):
+                x4[q] = s_
+            rates = k.rates(x4[0], x4[1], x4[2], x4[3], rec.delta_rad, U0sq / (Um * Um))
+            xnew = list(x)
+            for j, q in zip(outs, rates):
+                xnew[j] = x[j] + tau * q
+            if iphi >= 0:
+                xnew[iphi] = x[iphi] + tau * (0.5 * (x[ip] + xnew[ip]) if trap else x[ip])
+            if surge:
+                sr = rec.surge
+                u += dt * g * k.surge_acc(u, vm * Um, x[ir] * Um / L, sr.delta_sq_rad2, sr.n_abs_n_rpm2)
+            vbar = 0.5 * (vm + (xnew[iv] if iv >= 0 else 0.0))
+            dpsi = tau * 0.5 * (x[ir] + xnew[ir])
+            c = pm + 0.5 * dpsi
+            ub = sqrt(max(0.0, 1.0 - vbar * vbar))
+            nm += tau * (ub * cos(c) - vbar * sin(c))
+            em += tau * (ub * sin(c) + vbar * cos(c))
+            pm += dpsi
+            x = xnew
+            for j in outs:
+                if j != ip:
+                    e = rec.x_now[j] - x0[j]
+                    moved += e * e
+    except (ArithmeticError, ValueError):
+        nm = math.inf
+    dm = math.hypot(nm - nt, em - et)
+    return Hindcast(dm if math.isfinite(dm) else math.inf, math.hypot(na - nt, ea - et),
+                    buf[-1].t_s - first.t_s + dt, moved / max(1, len(buf)))
+
+
+class PathJudge(NamedTuple):
+    """The verdict on one hindcast: the model is good when its path ended no farther from the
+    sailed track than the arc's plus ``tie_L`` (in a steady turn both are near perfect:
+    publishing the model is fine when it is not worse within the noise), bad when farther than
+    that and than ``worse_rel`` times the arc's."""
+
+    tie_L: float
+    worse_rel: float
+
+    def verdict(self, h: Hindcast) -> int:
+        """+1 good, -1 bad, 0 in between."""
+        if h.model_L <= h.arc_L + self.tie_L:
+            return 1
+        if not h.model_L <= h.arc_L * self.worse_rel:
+            return -1
+        return 0
+
+
 class UsabilityLatch:
-    """Set after ``n_confirm`` consecutive skills below ``set_skill``, cleared after as many
-    above ``clear_skill``; in between the counts restart. No flapping: after a clear the latch
-    is set again no sooner than ``dwell_s`` (10 L/U0 by default) later, so it turns usable at
-    most once per dwell; clearing is never delayed (a model worse than the fall-back, a
-    diverging prediction or a numeric fault is not published). ``reason`` says why."""
+    """Set after ``n_confirm`` consecutive good checks, cleared after as many bad ones
+    (``judge_verdict``; ``judge`` on a skill: below ``set_skill`` good, above ``clear_skill``
+    bad); in between the counts restart. No flapping: the latch is set no sooner than
+    ``dwell_s`` (10 L/U0 by default) after it was last set, so it turns usable at most once per
+    dwell and changes at most twice; clearing is never delayed (a model worse than the
+    fall-back, a diverging prediction or a numeric fault is not published). The dwell runs
+    from the set, not the clear: a young model cleared soon after it was published comes back
+    once the dwell since its first publication is over. ``reason`` says why."""
 
     def __init__(self, set_skill: float, clear_skill: float, n_confirm: int = 2,
                  dwell_s: float = 0.0) -> None:
@@ -119,33 +241,41 @@ class UsabilityLatch:
         self.dwell_s = dwell_s
         self.on = False
         self.n_good = self.n_bad = 0
-        self.changed_s = -math.inf
+        self.set_s = -math.inf
         self.n_changes = 0
         self.reason = "not usable: no skill check yet"
 
     def judge(self, sk: float, t_s: float = math.nan) -> None:
-        if sk < self.set_skill:
+        """Judge a skill (model / persistence RMS error)."""
+        v = 1 if sk < self.set_skill else (-1 if sk > self.clear_skill else 0)
+        self.judge_verdict(v, t_s, f"skill {sk:.2f}", "worse than the fall-back",
+                           f"needs {self.n_confirm} checks below {self.set_skill:g}")
+
+    def judge_verdict(self, verdict: int, t_s: float, what: str, bad_why: str, wait_why: str) -> None:
+        """One check: ``verdict`` +1 good, -1 bad, 0 neither; ``what`` the figure it rests on
+        (the reason's text), ``bad_why`` why a clear, ``wait_why`` what a set still needs."""
+        if verdict > 0:
             self.n_good, self.n_bad = self.n_good + 1, 0
-        elif sk > self.clear_skill:
+        elif verdict < 0:
             self.n_good, self.n_bad = 0, self.n_bad + 1
         else:
             self.n_good = self.n_bad = 0
-        held = t_s - self.changed_s < self.dwell_s    # False for nan: no dwell without a clock
+        held = t_s - self.set_s < self.dwell_s    # False for nan: no dwell without a clock
         if not self.on and self.n_good >= self.n_confirm and not held:
-            self._set(True, t_s, f"usable: skill {sk:.2f}")
+            self._set(True, t_s, f"usable: {what}")
         elif self.on and self.n_bad >= self.n_confirm:
-            self._set(False, t_s, f"not usable: skill {sk:.2f}, worse than the fall-back")
+            self._set(False, t_s, f"not usable: {what}, {bad_why}")
         elif self.on:
-            self.reason = f"usable: skill {sk:.2f}"
-        elif sk < self.set_skill and held:
-            self.reason = f"not usable: skill {sk:.2f}, held off {self.dwell_s - (t_s - self.changed_s):.0f} s"
+            self.reason = f"usable: {what}"
+        elif verdict > 0 and held:
+            self.reason = f"not usable: {what}, held off {self.dwell_s - (t_s - self.set_s):.0f} s"
         elif not self.reason.startswith("not usable: model path") and not self.reason.startswith("not usable: numeric"):
-            self.reason = f"not usable: skill {sk:.2f} (needs {self.n_confirm} checks below {self.set_skill:g})"
+            self.reason = f"not usable: {what} ({wait_why})"
 
     def _set(self, on: bool, t_s: float, reason: str) -> None:
         self.on = on
-        if not on:
-            self.changed_s = t_s     # the dwell runs from the last clear
+        if on:
+            self.set_s = t_s         # the dwell runs from the last set
         self.n_changes += 1
         self.reason = reason
 
@@ -153,7 +283,6 @@ class UsabilityLatch:
         if self.on:
             self._set(False, t_s, f"not usable: {why}")
         elif why:
-            self.changed_s = t_s if math.isfinite(t_s) else self.changed_s
             self.reason = f"not usable: {why}"
         self.n_good = 0
 
