@@ -75,3 +75,35 @@ def test_steady_turn_is_a_tie_and_a_worse_path_is_bad():
     # a drifting model in the steady turn: its bias makes r' grow by 0.02 per unit tau
     off = hindcast(_yaw_model(e0=0.02), recs, "trapezoid")
     assert off.model_L > 0.1 and j.verdict(off) == -1
+
+
+def test_a_steady_turn_keeps_the_model_published():
+    """KVLCC2 (simulator truth with the default sensor noise), 35 deg turn for 15 L/U0 then
+    pull-out: in the steady turn persistence of r is near perfect, so the rate skill exceeds 1
+    on some checks, while the model's path over the horizon ties with the arc's: those checks
+    count as good, and the model stays published after 12 L/U0 without a change."""
+    from companion.formats.truth import to_ship_state, with_sensor_noise
+    from companion.ident.identify import IdentConfig, Identifier
+    from sim_bridge.sim.manoeuvres import get_scenario
+    from sim_bridge.sim.simulator import SimConfig, Simulator
+
+    sp = Simulator(SimConfig(ship="kvlcc2"), None).ship
+    T = sp.time_s
+    sim = Simulator(SimConfig(ship="kvlcc2", step_s=0.2), get_scenario("turn35_pullout", T))
+    ident = Identifier(IdentConfig(length_m=sp.length_m, u0_mps=sp.u0_mps))
+    rng = np.random.default_rng(3)
+    flags, checks, next_check = [], [], ident._next_check
+    for s in sim.run(30.0 * T):
+        ident.update(with_sensor_noise(to_ship_state(s), rng))
+        if ident._next_check != next_check:          # a check ran
+            next_check = ident._next_check
+            checks.append((s.t_s, ident._skill.get("all", math.nan), ident.usable, ident.hindcast))
+        if s.t_s >= 12.0 * T:
+            flags.append(ident.usable)
+    failing = [c for c in checks if c[1] > 1.0 and c[2]]
+    print(f"\nusable after 12 L/U0: {np.mean(flags):.2f}; {len(failing)} checks with skill > 1 while "
+          f"published; {ident._latch.n_changes} changes in 30 L/U0")
+    assert all(flags)
+    assert failing, "the steady turn did not test the rate skill's failure"
+    assert all(h.model_L <= h.arc_L + 0.03 for *_, h in failing)
+    assert ident._latch.n_changes <= 3
