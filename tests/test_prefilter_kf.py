@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from companion.filter.prefilter import _Chain, _kf_predict, _kf_update
+from companion.filter.prefilter import _Chain, _inv2, _kf_predict, _kf_update, _solve2
 
 
 @pytest.mark.parametrize("order", [2, 3])
@@ -52,3 +52,20 @@ def test_two_dimensional_update_equals_filterpy_bit_for_bit():
         _kf_update(ours, z, R, H)
         ref.update(z, R=R, H=H)
         assert ours.x.tobytes() == ref.x.tobytes() and ours.P.tobytes() == ref.P.tobytes()
+
+
+def test_uncoupled_axes_shortcuts_match_lapack():
+    """The position filter's diagonal innovation covariance is solved and inverted by division
+    and reciprocals: LAPACK's numbers (bit for bit on the machine the replay hashes were checked
+    on; within one ulp wherever its kernels multiply by the reciprocal instead). A coupled S
+    goes to numpy itself."""
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        s = np.exp(rng.normal(size=2) * 3.0)
+        S, y = np.diag(s), rng.normal(size=(2, 1)) * 10.0 ** rng.uniform(-3, 3)
+        np.testing.assert_array_max_ulp(_solve2(S, y), np.linalg.solve(S, y), maxulp=1)
+        np.testing.assert_array_max_ulp(_inv2(S), np.linalg.inv(S), maxulp=1)
+    a = rng.normal(size=(2, 2))
+    S, y = a @ a.T + np.eye(2), rng.normal(size=(2, 1))
+    assert _solve2(S, y).tobytes() == np.linalg.solve(S, y).tobytes()
+    assert _inv2(S).tobytes() == np.linalg.inv(S).tobytes()

@@ -288,14 +288,17 @@ class _Chain:
         self.t_obs[i] = t
         return "ok"
 
-    def peek(self, t: float) -> tuple[list[float], list[float]]:
-        """State and variances extrapolated to t, without changing the filter."""
+    def peek(self, t: float, variances: bool = True) -> tuple[list[float], list[float]]:
+        """State and variances (``variances``; else []) extrapolated to t, without changing
+        the filter."""
         dt = t - self.t
         x = self.kf.x[:, 0]
         if dt <= 0.0:
-            return x.tolist(), self.kf.P.diagonal().tolist()
+            return x.tolist(), self.kf.P.diagonal().tolist() if variances else []
         F, Q = self._FQ(dt)
         xs = F @ x
+        if not variances:
+            return xs.tolist(), []
         P = F @ self.kf.P @ F.T + Q
         return xs.tolist(), P.diagonal().tolist()
 
@@ -389,7 +392,7 @@ class _CV2D:
             R = self._R[var] = np.eye(2) * var
         y = zz - H @ self.kf.x
         S = H @ self.kf.P @ H.T + R
-        d2 = float((y.T @ np.linalg.solve(S, y))[0, 0])
+        d2 = float((y.T @ _solve2(S, y))[0, 0])
         if d2 > self._gate:
             since = self.reject_since[pos]
             if since is None:
@@ -449,11 +452,27 @@ def _kf_predict(kf, F: np.ndarray, Q: np.ndarray) -> None:
     kf.P = np.dot(np.dot(F, kf.P), F.T) + Q
 
 
+# The position filter's north and east axes are uncoupled (F, Q, H, R and the initial P are
+# block diagonal, so P stays so exactly): its 2 x 2 innovation covariance S is diagonal, and
+# LAPACK's solve and inverse of a diagonal matrix are the division and the reciprocals (the
+# same numbers, signed zeros too; a general S takes numpy's own).
+def _solve2(S: np.ndarray, y: np.ndarray) -> np.ndarray:
+    if S.shape == (2, 2) and S[0, 1] == 0.0 and S[1, 0] == 0.0:
+        return y / S.diagonal()[:, None]
+    return np.linalg.solve(S, y)
+
+
+def _inv2(S: np.ndarray) -> np.ndarray:
+    if S.shape == (2, 2) and S[0, 1] == 0.0 and S[1, 0] == 0.0:
+        return np.diag(1.0 / S.diagonal())
+    return np.linalg.inv(S)
+
+
 def _kf_update(kf, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> None:
     x, P = kf.x, kf.P
     y = z - np.dot(H, x)
     PHT = np.dot(P, H.T)
-    K = np.dot(PHT, np.linalg.inv(np.dot(H, PHT) + R))
+    K = np.dot(PHT, _inv2(np.dot(H, PHT) + R))
     kf.x = x + np.dot(K, y)
     I_KH = kf._I - np.dot(K, H)
     kf.P = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
@@ -732,7 +751,7 @@ class PreFilter:
                 valid.add("p_radps")
         for ch, name in ((self.u, "u_mps"), (self.v, "v_mps")):
             if ch.t is not None:
-                x, _ = ch.peek(g)
+                x, _ = ch.peek(g, variances=False)
                 f[name] = x[0]
                 if g - ch.t_obs[0] <= st[name[0]]:
                     valid.add(name)
