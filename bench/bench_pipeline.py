@@ -186,9 +186,9 @@ def run(hours: float, scenario: str = "zigzag20", tlog_path: Path | None = None,
     t_end = hours * 3600.0
     # latencies in arrays allocated up front: growing lists here would be the bench's own
     # memory growth (130,000 floats in 6 h), not the companion's
-    n_state_max = int(t_end * cfg.prefilter.rate_hz * 1.2) + 1000
+    n_state_max = int(t_end / Pipeline(cfg).prefilter.h_s * 1.2) + 1000
     lat_state = Samples(n_state_max)
-    lat_pred = Samples(int(t_end * max(cfg.outputs.predict_rate_hz, 0.0) * 1.2) + 1000)
+    lat_pred = Samples(int(t_end * max(cfg.outputs.resolved().predict_rate_hz or 0.0, 0.0) * 1.2) + 1000)
     gc.collect()
     rss0 = rss_mb()
     rss0_t = rss_trimmed_mb()

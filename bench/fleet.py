@@ -18,7 +18,7 @@ model (the rest got the constant-turn-rate fall-back). Positions are the publish
 lat/lon (so the filtered start position's error is included). The companion is not tuned
 here: this is a harness.
 
-    nice .venv/bin/python bench/fleet.py [--ships ...] [--manoeuvres ...] [--suites ...] [--jobs 2]
+    nice .venv/bin/python bench/fleet.py [--ships ...] [--manoeuvres ...] [--suites ...] [--seeds N] [--jobs 2]
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from companion.core.events import PredictionEvent, StateEvent  # noqa: E402
 from companion.engine.pipeline import Pipeline  # noqa: E402
 from companion.predict.predictor import Predictor  # noqa: E402
 from sim_bridge.io.bridge import Bridge  # noqa: E402
-from sim_bridge.io.nmea_out import NmeaRenderer  # noqa: E402
+from sim_bridge.io.nmea_out import NmeaConfig, NmeaRenderer  # noqa: E402
 from sim_bridge.io.sensors import SensorConfig, SensorSuite  # noqa: E402
 from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
 from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
@@ -108,12 +108,14 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
         return {"ship": ship_key, "manoeuvre": manoeuvre, "suite": suite, "skipped": True}
     sim = Simulator(SimConfig(ship=ship, scale=scale, seed=seed),
                     get_scenario(MANOEUVRES.get(manoeuvre, manoeuvre), T))
-    bridge = Bridge(sim, SensorSuite(sensors), NmeaRenderer(), start_epoch_s=EPOCH)
+    # Froude-scaled instruments keep their resolution in the ship's units (NMEA field decimals)
+    renderer = NmeaRenderer(NmeaConfig.for_scale(spec.scale) if froude_sensors else None)
+    bridge = Bridge(sim, SensorSuite(sensors), renderer, start_epoch_s=EPOCH)
     cfg = companion_config(spec, sensors)
     pipe = Pipeline(cfg)
     # a whole number of estimator steps: the model's path ends on its step grid (the KVLCC2's
     # 4.8 L/U0 = 192.63 s would end at 192.6 s, short of the scoring point)
-    h_est = 1.0 / cfg.prefilter.rate_hz
+    h_est = pipe.prefilter.h_s
     horizon = math.ceil(HORIZON_UNITS * T / h_est - 1e-9) * h_est
     h_steps = int(math.ceil(horizon / sim.h))
     # the ship's envelope (L, U0) as the pipeline's own predictor has it
@@ -205,7 +207,7 @@ def goals(r) -> dict[str, bool]:
     return {"P": bool(rs) and float(np.mean([x["pub"] for x in rs])) >= 0.8,
             "T": bool(turn) and math.isfinite(mt) and mt <= ct / 3.0,
             "L": bool(rs) and _med(rs, "model", 2) <= 0.1 * L,
-            "R": r["max_roll_pub"] <= 2.0 * r["max_roll_true"] + 0.5,
+            "R": r.get("roll_ok", r["max_roll_pub"] <= 2.0 * r["max_roll_true"] + 0.5),
             "A": not r["died"]}
 
 
@@ -268,9 +270,29 @@ def format_nondim(rows) -> str:
 def _job(args):
     logging.disable(logging.WARNING)   # the companion's rate-limited input warnings: not bench output
     try:
-        return run_row(*args[:3], froude_sensors=args[3])
+        return run_row(*args[:3], froude_sensors=args[3], seed=args[4])
     except Exception as e:  # noqa: BLE001 - a row that dies is reported, the bench goes on
         return {"ship": args[0], "manoeuvre": args[1], "suite": args[2], "skipped": False, "error": repr(e)}
+
+
+def merge_seeds(rows: list[dict]) -> dict:
+    """One row from the same row run with several sensor-noise seeds: the scored instants of
+    all runs pooled (medians and shares over all of them), the largest rolls over the runs, and
+    the roll goal met only if it is met in every run. A single run's median moves by up to
+    ~25 % from seed to seed (containership 10/10 zig-zag: 0.072 L with seed 0, 0.055 L with 1)."""
+    if len(rows) == 1 or rows[0].get("skipped"):
+        return rows[0]
+    out = dict(rows[0])
+    out["recs"] = [x for r in rows for x in r["recs"]]
+    for k in ("missed_forks", "model_failed", "predictions"):
+        out[k] = sum(r[k] for r in rows)
+    out["wall_s"] = sum(r["wall_s"] for r in rows)
+    out["died"] = "; ".join(r["died"] for r in rows if r["died"])
+    out["max_roll_pub"] = max(r["max_roll_pub"] for r in rows)
+    out["max_roll_true"] = max(r["max_roll_true"] for r in rows)
+    out["roll_ok"] = all(r["max_roll_pub"] <= 2.0 * r["max_roll_true"] + 0.5 for r in rows)
+    out["seeds"] = len(rows)
+    return out
 
 
 def main(argv=None) -> int:
@@ -282,8 +304,11 @@ def main(argv=None) -> int:
     ap.add_argument("--froude-sensors", action="store_true",
                     help="scaled ships get Froude-scaled instruments (default: the same absolute sensor "
                          "noise and rates as full scale)")
+    ap.add_argument("--seeds", type=int, default=1,
+                    help="run every row with sensor-noise seeds 0..N-1 and pool their scored instants")
     a = ap.parse_args(argv)
-    jobs = [(s, m, u, a.froude_sensors) for s in a.ships for m in a.manoeuvres for u in a.suites]
+    jobs = [(s, m, u, a.froude_sensors, seed) for s in a.ships for m in a.manoeuvres for u in a.suites
+            for seed in range(max(1, a.seeds))]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as ex:
         futs = [ex.submit(_job, j) for j in jobs]
@@ -291,15 +316,20 @@ def main(argv=None) -> int:
             r = f.result()
             print(f"\r{i}/{len(jobs)} rows ({r['ship']} {r['manoeuvre']} {r['suite']}), "
                   f"{time.perf_counter() - t0:.0f} s", end="", file=sys.stderr, flush=True)
-        rows = [f.result() for f in futs]
+        runs = [f.result() for f in futs]
         print(file=sys.stderr)
-    errors = [r for r in rows if "error" in r]
-    rows = [r for r in rows if "error" not in r]
+    errors = [r for r in runs if "error" in r]
+    by_row: dict[tuple, list] = {}
+    for r in runs:
+        if "error" not in r:
+            by_row.setdefault((r["ship"], r["manoeuvre"], r["suite"]), []).append(r)
+    rows = [merge_seeds(rs) for rs in by_row.values()]
     print(format_table(rows))
     print(format_nondim(rows))
     for r in errors:
         print(f"ERROR {r['ship']} {r['manoeuvre']} {r['suite']}: {r['error']}")
-    print(f"{len(jobs)} rows, wall {time.perf_counter() - t0:.0f} s; sensors of scaled ships: "
+    print(f"{len(jobs)} runs ({max(1, a.seeds)} seed(s) per row), wall {time.perf_counter() - t0:.0f} s; "
+          "sensors of scaled ships: "
           + ("Froude-scaled" if a.froude_sensors else "full-scale absolute figures"))
     return 1 if errors else 0
 

@@ -135,7 +135,7 @@ def _otter_run(scenario: str, duration_units: float = 30.0, every_units: float =
     ident = Identifier(IdentConfig(length_m=L, u0_mps=U0, h_s=pf.h_s))
     horizon = 4.8 * T
     pred = Predictor(PredictConfig(horizon_s=horizon, track_every_s=horizon / 48, length_m=L, u0_mps=U0))
-    every = int(round(pf.h_s / sim.h))
+    every = max(1, int(round(pf.h_s / sim.h)))   # the estimator may step finer than the simulator
     n_h = int(round(horizon / sim.h))
     score_every = int(round(every_units * T / sim.h))
     errs: dict[str, list[float]] = {"model": [], "ctrv": []}
@@ -229,13 +229,18 @@ def test_bridge_otter_outputs_carry_both_shafts():
     pipe = Pipeline(cfg)
     states = [e.state for t, ln in lines for e in pipe.feed_nmea(ln, t) if isinstance(e, StateEvent)]
     checked = 0
+    esc_hz = sens.specs["rpm"].rate_hz
     for s in states[10:]:
-        tr = truth.get(round(s.t_s, 2))
-        if tr is None:
+        # the truth when the state's ESC reading was taken: the last 5 Hz reading at or before
+        # the state (the estimator steps between readings; one at the very instant may be next)
+        k = math.floor(s.t_s * esc_hz + 1e-6)
+        cands = [truth.get(round(j / esc_hz, 2)) for j in (k, k - 1)]
+        if any(tr is None for tr in cands):
             continue
-        want = (_nn(tr.n2_rpm) - _nn(tr.n_rpm)) / (tr.n2_rpm ** 2 + tr.n_rpm ** 2)
+        wants = [(_nn(tr.n2_rpm) - _nn(tr.n_rpm)) / (tr.n2_rpm ** 2 + tr.n_rpm ** 2) for tr in cands]
+        want = min(wants, key=lambda w: abs(s.diff_thrust - w))
         assert s.steering == "diff_thrust"
-        assert abs(s.diff_thrust - want) < 0.15        # ESC readings 5 Hz: up to 0.2 s old
+        assert abs(s.diff_thrust - want) < 0.05
         if abs(want) > 0.5:
             assert s.diff_thrust * want > 0
             checked += 1

@@ -8,7 +8,7 @@ from companion.app.cli import main
 from companion.app.config import Config, check_config, example_toml, load_config
 
 BAD = [
-    ("[prefilter]\nrate_hz = 0\n", "prefilter.rate_hz = 0.0", "0.5 .. 50"),
+    ("[prefilter]\nrate_hz = 0\n", "prefilter.rate_hz = 0.0", "0.5 .. 100"),
     ("[predict]\ntrack_every_s = 0\n", "track_every_s", "positive"),   # PredictConfig's own check
     ("[prefilter.stale_s]\nheading = \"1.5\"\n", "prefilter.stale_s.heading must be a number", "'1.5'"),
     ("[prefilter]\nstale_s = \"1.5\"\n", "prefilter.stale_s must be a table", "'1.5'"),

@@ -24,8 +24,9 @@ def test_harness_straight_and_steady_turn():
     tu = fleet.run_row("containership_1to50", "turn20", "full", duration_units=24.0, noise=False)
     for row in (st, tu):
         assert not row["died"] and row["missed_forks"] == 0
-        # one scored instant a second from the 12 L/U0 warm-up to the end
-        expect = (row["n_units"] - 12.0) * row["T"]
+        # one scored instant per publication from the 12 L/U0 warm-up to the end: 25 per L/U0
+        # (outputs.predict_rate_hz from [ship])
+        expect = (row["n_units"] - 12.0) * 25.0
         assert abs(len(row["recs"]) - expect) <= 2
     L = st["L"]
     dr_straight, ctrv_turn, dr_turn = _med(st, "dr"), _med(tu, "ctrv"), _med(tu, "dr")

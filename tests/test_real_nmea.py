@@ -77,7 +77,8 @@ def test_bg_zeus_sailing_yacht():
         for m in par.parse(r.payload, r.t_s, r.source):
             pf.add(m)
         states.extend(pf.poll(r.t_s))
-    assert 140 * 5 <= len(states) <= 150 * 5
+    assert pf.cfg.rate_hz == 125.0 / 4.0          # 125 states per L/U0 = 4 s
+    assert 140 * pf.cfg.rate_hz <= len(states) <= 150 * pf.cfg.rate_hz
     ok = [s for s in states if s.ok("psi_rad", "r_radps", "u_mps", "lat_deg")]
     assert len(ok) > 0.95 * len(states)
     assert sum(s.ok("phi_rad") for s in states) > 0.95 * len(states)

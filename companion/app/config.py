@@ -97,13 +97,29 @@ class OutputsConfig:
     states_csv: str = ""
     nmea_out: list[str] = field(default_factory=list)   # NMEA for chart plotters (own ship + WPL)
     model_file: str = ""           # identified model for warm start ("" = default per ship name)
-    predict_rate_hz: float = 1.0
+    # predictions published (and the model snapshot the predictor and observer use taken) at
+    # this rate; None: 25 per L/U0 (1 Hz for the containership), within PREDICT_RATE_HZ_DERIVED
+    predict_rate_hz: float | None = None
     params_every_s: float = 1.0
     status_every_s: float = 1.0    # the live status line and input rates (run)
 
     def __post_init__(self) -> None:
         if not 0.1 <= self.status_every_s <= 3600.0:
             raise ValueError(f"outputs.status_every_s must be 0.1..3600 s, got {self.status_every_s!r}")
+
+    def resolved(self, scale: ShipScale | None = None) -> OutputsConfig:
+        """A copy with the publication rate derived from the ship (docs/design.md sec. 3b):
+        one prediction per 0.04 L/U0, so the skill, corridor and trust figures counted per
+        publication keep their memory in L/U0 on every ship."""
+        if self.predict_rate_hz is not None:
+            return self
+        lo, hi = PREDICT_RATE_HZ_DERIVED
+        rate = (scale or ShipScale()).to_si(_PREDICTIONS_PER_LU, 0, 1)
+        return dataclasses.replace(self, predict_rate_hz=min(max(rate, lo), hi))
+
+
+_PREDICTIONS_PER_LU = 25.0                # 1 Hz at L/U0 = 25 s
+PREDICT_RATE_HZ_DERIVED = (0.2, 25.0)     # live MAVLink output stays within this
 
 
 @dataclass
@@ -174,7 +190,7 @@ RANGES: dict[str, tuple[float, float] | object] = {
     "outputs.status_every_s": (0.1, 3600.0),
     "nmea_in.max_line_chars": (82, 4096), "nmea_in.rsa_scale": POSITIVE,
     "nmea_in.engine_to_shaft_ratio": POSITIVE, "mavlink_in.esc_rpm_divisor": POSITIVE,
-    "prefilter.rate_hz": (0.5, 50.0), "prefilter.hold_back_s": (0.0, 10.0),
+    "prefilter.rate_hz": (0.5, 100.0), "prefilter.hold_back_s": (0.0, 10.0),
     "prefilter.gate_prob": (0.5, 1.0 - 1e-12), "prefilter.clock_jump_s": (1.0, 3600.0),
     "prefilter.gate_reset_s": (0.0, 3600.0), "prefilter.reinit_after_s": (0.1, 3600.0),
     "prefilter.origin_lat_deg": (-90.0, 90.0), "prefilter.origin_lon_deg": (-180.0, 180.0),
@@ -241,6 +257,8 @@ def check_config(cfg: Config) -> Config:
     errors: list[str] = []
     _walk(cfg, "", errors)
     p = cfg.predict
+    if cfg.ship.length_m > 0 and cfg.ship.u0_mps > 0:   # the horizon and step as run uses them
+        p = dataclasses.replace(p, length_m=cfg.ship.length_m, u0_mps=cfg.ship.u0_mps).resolved()
     for step_key in ("track_every_s",):
         step = getattr(p, step_key)
         n_steps = p.horizon_s / step if step > 0 and math.isfinite(step) else 0.0

@@ -38,13 +38,14 @@ class Pipeline:
     def __init__(self, cfg, ident_state: dict | None = None) -> None:
         self.cfg = cfg
         ship = cfg.ship
-        ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
-                                        h_s=1.0 / cfg.prefilter.rate_hz,
-                                        roll_noise_rad=cfg.prefilter.roll_std_rad)
         scale = ShipScale(ship.length_m, ship.u0_mps)  # settings in the ship's units (docs/design.md 3b)
         self.nmea = NmeaParser(cfg.nmea_in)
         self.mavlink = MavlinkDecoder(cfg.mavlink_in)
         self.prefilter = PreFilter(cfg.prefilter, scale)
+        # the identifier's step is the estimator's (125 steps per L/U0 unless set)
+        ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
+                                        h_s=self.prefilter.h_s,
+                                        roll_noise_rad=cfg.prefilter.roll_std_rad)
         self.ident = (Identifier.from_dict(ident_state, ident_cfg, vessel=ship.name) if ident_state
                       else Identifier(ident_cfg, vessel=ship.name))
         refused = self.ident.warm_start.startswith("refused")
@@ -66,16 +67,17 @@ class Pipeline:
         self._log_ok = False
         self.current = CurrentEstimator(cfg.current, observer=CurrentObserver(cfg.observer, scale),
                                         scale=scale)
-        # the predictor's envelope is in the ship's units too
-        self.predictor = Predictor(dataclasses.replace(cfg.predict, length_m=ship.length_m,
-                                                       u0_mps=ship.u0_mps))
+        # the predictor's envelope, horizon and time constants are in the ship's units too
+        pcfg = dataclasses.replace(cfg.predict, length_m=ship.length_m, u0_mps=ship.u0_mps).resolved()
+        self.predictor = Predictor(pcfg)
         self._model_said = ""        # the last model reason told as a status event
         self._structure_said = ""    # the last model structure told
-        self.trust = TrustStage(cfg.corridor, cfg.predict, ship.length_m)   # corridor, advice, trials
+        self.trust = TrustStage(cfg.corridor, pcfg, ship.length_m)   # corridor, advice, trials
         self.model = None
         self.last_state: ShipState | None = None
         self.last_prediction: Prediction | None = None
-        self._pred_period = 1.0 / cfg.outputs.predict_rate_hz if cfg.outputs.predict_rate_hz > 0 else math.inf
+        rate = cfg.outputs.resolved(scale).predict_rate_hz   # 25 per L/U0 unless set (1 Hz: containership)
+        self._pred_period = 1.0 / rate if rate > 0 else math.inf
         self._params_period = cfg.outputs.params_every_s
         self._next_pred = -math.inf
         self._next_params = -math.inf

@@ -42,6 +42,7 @@ its per-call generality cost more than the arithmetic on these 2- to 4-state fil
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from statistics import NormalDist
@@ -82,7 +83,13 @@ SCALED: ScaledTable = {
     # time constant (T); the containership's 5 deg/s and 1 s (docs/containership.md 1.2)
     "rudder_gear_rate_radps": (5.0 * DEG * _T0, 0, 1),
     "rudder_gear_tc_s": (1.0 / _T0, 0, -1),
+    # the estimator step itself: 0.008 L/U0 (the thesis' h = 0.2 s at L/U0 = 25 s), i.e. 125
+    # steps per L/U0, so every per-step figure downstream (forgetting factors, ELS noise terms,
+    # integration windows in steps) has the same memory in L/U0 on every ship
+    "rate_hz": (_T0 / 0.2, 0, 1),
 }
+# the derived estimator rate stays within what a pre-filter on live sensor data can use
+RATE_HZ_DERIVED = (1.0, 100.0)
 
 
 @dataclass
@@ -94,7 +101,8 @@ class PreFilterConfig:
     speed thresholds are left unset (None): ``resolved(scale)`` derives them from the ship's
     L and U0 (``SCALED``; docs/design.md sec. 3b). A figure set here overrides the rule."""
 
-    rate_hz: float = 5.0                 # estimator rate (thesis: h = 0.2 s)
+    rate_hz: float | None = None         # estimator rate; None: 125 per L/U0 (5 Hz, thesis h = 0.2 s, for
+                                         # the containership), within RATE_HZ_DERIVED
     hold_back_s: float = 0.0             # live: emit only up to t_now - this (input latency)
     gate_prob: float = 0.9999            # chi2 gate probability
     gate_reset_s: float = 3.0            # persistent rejection this long -> re-initialise (sensor glitch length)
@@ -152,7 +160,11 @@ class PreFilterConfig:
 
     def resolved(self, scale: ShipScale | None = None) -> PreFilterConfig:
         """A copy with every unset ship-motion figure derived from ``scale`` (L, U0)."""
-        return resolve_scaled(self, SCALED, scale)
+        r = resolve_scaled(self, SCALED, scale)
+        if self.rate_hz is None:
+            lo, hi = RATE_HZ_DERIVED
+            r = dataclasses.replace(r, rate_hz=min(max(r.rate_hz, lo), hi))
+        return r
 
 
 _FQ_CACHE = 64   # distinct steps kept per filter (bounded: irregular timing just rebuilds)

@@ -132,6 +132,8 @@ SCALED: ScaledTable = {
     "usable_hindcast_s": (120.0 / _T0, 0, -1),        # 4.8 L/U0, the prediction horizon
     "usable_max_growth_1ps": (0.01 * _T0, 0, 1),      # 0.25 per L/U0
 }
+# Until a shaft speed is seen, the |n|n regressor's scale n_ref (``IdentConfig.n_ref_rpm``) is
+# 70 rev/min at L/U0 = 25 s (a propeller turns as U0 / D, i.e. as 1 / (L/U0) on similar hulls)
 # forgetting memories T_f = h / (1 - lambda) (docs/design.md sec. 5) in L/U0: the thesis'
 # lambda 0.99 (lateral) and 0.995 (surge) at h = 0.2 s are 20 s and 40 s, exactly so again
 _FORGET_LU = 0.8
@@ -179,7 +181,11 @@ class IdentConfig:
     surge_nc: int = 0
     surge_forgetting: str = "directional"
     surge_conditional: bool = False
-    n_ref_rpm: float = 70.0          # scale of the |n|n regressor (numerics only)
+    # scale of the |n|n regressor (numerics only: |n|n / n_ref^2 near 1 keeps P0 = 5000 I
+    # suited to its column); None: the first shaft speed seen (|n|n / n_ref^2 = 1 there, on
+    # every ship; a fixed 70 rpm made that column 50x larger on a 1:50 model and 2.3x on the
+    # KVLCC2 than on the containership, and the surge row adapted differently)
+    n_ref_rpm: float | None = None
     min_speed_mps: float | None = None  # prime-I undefined near U = 0: skip; containership 0.5
     max_gap_factor: float = 3.0      # a step longer than this x h_s restarts the regression chain
     converge_window_s: float | None = None  # containership 20 s; eigenvalues steady over this window ...
@@ -289,12 +295,18 @@ class IdentConfig:
     def structure(self) -> Structure:
         """The model structure this configuration identifies (companion.ident.model)."""
         outputs = STRUCTURES[self.model][0]
+        n_ref = self.n_ref_rpm if self.n_ref_rpm is not None else _n_ref_default(self.length_m, self.u0_mps)
         bias_on = {"v": self.bias_v, "p": self.bias_p, "r": self.bias_r}
         return Structure(kind=self.model, terms=Structure.usable_terms(self.model, self.lateral_terms),
                          bias=tuple(bias_on[o] for o in outputs), surge=self.surge,
                          surge_terms=tuple(self.surge_terms) if self.surge == "nonlinear" else (),
                          length_m=self.length_m, u0_mps=self.u0_mps, h_s=self.h_s,
-                         n_ref_rpm=self.n_ref_rpm, roll_row=self.roll_row)
+                         n_ref_rpm=n_ref, roll_row=self.roll_row)
+
+
+def _n_ref_default(length_m: float, u0_mps: float) -> float:
+    """The |n|n scale before a shaft speed has been seen: 70 rev/min at L/U0 = 25 s."""
+    return ShipScale(length_m, u0_mps).to_si(70.0 * _T0, 0, 1)
 
 
 class RollExcitation:
@@ -374,6 +386,10 @@ class Identifier:
 
     def __init__(self, cfg: IdentConfig | None = None, vessel: str = "", richest: str = "") -> None:
         self.cfg = cfg = (cfg if cfg is not None else IdentConfig()).resolved()
+        # n_ref from the first shaft speed seen unless configured (``_learn_n_ref``)
+        self.n_ref_learned = cfg.n_ref_rpm is not None
+        if cfg.n_ref_rpm is None:
+            self.cfg = cfg = dataclasses.replace(cfg, n_ref_rpm=_n_ref_default(cfg.length_m, cfg.u0_mps))
         self.vessel = vessel
         # structure by sensors: the configured model is the richest one tried; without its
         # inputs (no roll sensor, no sway) the identifier runs the richest one they support
@@ -527,13 +543,22 @@ class Identifier:
         if state.t_s - self._want_since >= wait * cfg.length_m / cfg.u0_mps:
             self.restructure(kind, why)
 
+    def _learn_n_ref(self, n_rpm: float) -> None:
+        """The |n|n regressor's scale from the first shaft speed seen (``IdentConfig.n_ref_rpm``),
+        before any surge regression has used it; fixed from then on (it is part of the model)."""
+        self.cfg = dataclasses.replace(self.cfg, n_ref_rpm=n_rpm)
+        self.structure = dataclasses.replace(self.structure, n_ref_rpm=n_rpm)
+        self.n_ref_learned = True
+        self._sw.clear()
+        self._cache = None
+
     def restructure(self, kind: str, why: str) -> None:
         """Run structure ``kind`` from now on (the estimates carried over where the structures
         share columns, ``_carry_over``; the counters carry on)."""
         keep = {k: getattr(self, k) for k in ("n_states", "n_invalid", "n_gaps", "n_absurd", "n_numeric",
                                                "n_rejected", "n_restructures", "not_saveable",
                                                "warm_start", "t_s", "roll_excitation", "_latch",
-                                               "n_updates")}
+                                               "n_updates", "n_ref_learned")}
         old_structure, old_est = self.structure, self.est
         shelf = dict(self._shelf)
         shelf[old_structure.kind] = (old_structure, old_est)
@@ -611,6 +636,10 @@ class Identifier:
             self._prev = None
             self._clear_windows()
             return False
+        if not self.n_ref_learned and self.surge_est is not None and state.ok("n_abs_n_rpm2") \
+                and math.isfinite(state.n_abs_n_rpm2) and abs(state.n_abs_n_rpm2) > 0.0:
+            self._learn_n_ref(math.sqrt(abs(state.n_abs_n_rpm2)))
+            cfg = self.cfg
         x_now = tuple(xs[s] for s in self.states)
         if self._term_fns:
             k = (cfg.u0_mps / U) ** 2

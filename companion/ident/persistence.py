@@ -75,10 +75,13 @@ def identifier_from_dict(cls, d: dict, cfg: IdentConfig | None, vessel: str) -> 
         known = {f.name for f in fields(IdentConfig)}
         stored = d.get("cfg", {}) if isinstance(d, dict) else {}
         cfg = IdentConfig(**{k: v for k, v in stored.items() if k in known})
+    st = d.get("structure") if isinstance(d, dict) else None
+    n_ref = st.get("n_ref_rpm") if isinstance(st, dict) else None
+    if cfg.n_ref_rpm is None and isinstance(n_ref, (int, float)) and math.isfinite(n_ref) and n_ref > 0:
+        cfg = dataclasses.replace(cfg, n_ref_rpm=float(n_ref))   # the model's own |n|n scale (learned)
     ident = cls(cfg, vessel=vessel)
     # a model saved while the sensors supported a poorer structure (no roll sensor) warm-starts
     # that structure; the identifier moves up when the sensors allow
-    st = d.get("structure") if isinstance(d, dict) else None
     stored = st.get("kind") if isinstance(st, dict) else None
     order = list(STRUCTURES)
     if stored in order and stored != cfg.model and order.index(stored) < order.index(cfg.model):

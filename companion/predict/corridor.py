@@ -725,7 +725,7 @@ class Corridor:
 
     def __init__(self, cfg: CorridorConfig, pcfg) -> None:
         self.cfg = cfg
-        self.pcfg = pcfg
+        self.pcfg = pcfg = pcfg.resolved()   # unset figures from its length_m, u0_mps
         self.calib = Calibrator(cfg, pcfg.horizon_s)
         self._ep_key = None
         self._ep = None

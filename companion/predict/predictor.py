@@ -57,6 +57,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from companion.core.geo import LocalFrame
+from companion.core.scale import ScaledTable, ShipScale, resolve_scaled
 from companion.core.state import PredictionModel, ShipState
 from companion.core.units import DEG, mps_to_kn
 from companion.filter.current import CurrentEstimate
@@ -65,26 +66,44 @@ from companion.formats.predictions import Prediction
 PREDICTORS = ("model", "dr", "ctrv")
 
 
+# Prediction figures in the ship's units (docs/design.md sec. 3b), the containership's former
+# absolute figures (T = L/U0 = 25 s) made nondimensional: name -> (value, speed power, time
+# power) for ShipScale.to_si. Rudder rates in deg per L/U0, times in L/U0.
+_T0 = 25.0
+SCALED: ScaledTable = {
+    "horizon_s": (120.0 / _T0, 0, -1),                 # 4.8 L/U0
+    "track_every_s": (2.0 / _T0, 0, -1),               # 0.08 L/U0
+    "rudder_rate_default_degps": (5.0 * _T0, 0, 1),    # 125 deg per L/U0
+    "rudder_rate_baseline_s": (1.0 / _T0, 0, -1),      # 0.04 L/U0
+    "rudder_rate_moving_degps": (1.0 * _T0, 0, 1),     # 25 deg per L/U0
+    "rudder_servo_tc_s": (1.0 / _T0, 0, -1),           # 0.04 L/U0
+    "rudder_park_s": (2.0 / _T0, 0, -1),               # 0.08 L/U0
+    "shaft_tc_s": (5.0 / _T0, 0, -1),                  # 0.2 L/U0
+}
+_RUDDER_RATE_BOUNDS_LU = (1.0 * _T0, 20.0 * _T0)       # 25 .. 500 deg per L/U0
+
+
 @dataclass
 class PredictConfig:
-    horizon_s: float = 120.0
-    track_every_s: float = 2.0         # spacing of published track points
+    horizon_s: float | None = None     # None: 4.8 L/U0 (120 s for the containership)
+    track_every_s: float | None = None  # spacing of published track points; None: 0.08 L/U0 (2 s)
     predictor: str = "model"           # "model" | "dr" | "ctrv"
     fallback: str = "ctrv"             # used while the model is not usable
     follow_rudder_order: bool = True
-    rudder_rate_default_degps: float = 5.0   # until a rudder move has been seen
+    rudder_rate_default_degps: float | None = None  # until a rudder move has been seen; containership 5
     rudder_rate_moves: int = 5               # estimate = fastest of the last N moves
     rudder_rate_min_move_deg: float = 4.0    # moves smaller than this do not count
-    rudder_rate_baseline_s: float = 1.0      # rate measured over this baseline (noise)
-    rudder_rate_moving_degps: float = 1.0    # slower is "not moving"
-    rudder_rate_bounds_degps: tuple[float, float] = (1.0, 20.0)
-    rudder_servo_tc_s: float = 1.0     # first-order lag inside the rate limit
+    rudder_rate_baseline_s: float | None = None     # rate measured over this baseline (noise); containership 1
+    rudder_rate_moving_degps: float | None = None   # slower is "not moving"; containership 1
+    rudder_rate_bounds_degps: tuple[float, float] | None = None   # containership (1, 20)
+    rudder_servo_tc_s: float | None = None  # first-order lag inside the rate limit; containership 1
     rudder_limit_deg: float = 0.0      # per rudder; > 0: this limit wins; 0: learned (saturation seen)
     rudder_limit_default_deg: float = 35.0   # ... until a saturation is seen: a typical hard-over
-    rudder_park_s: float = 2.0         # a rudder still for this long short of its order is at its limit
+    rudder_park_s: float | None = None      # a rudder still for this long short of its order is at its
+                                            # limit; containership 2
     rudder_park_margin_deg: float = 2.0      # ... when the order is beyond it by more than this
     follow_rpm_order: bool = True
-    shaft_tc_s: float = 5.0            # first-order shaft lag toward the RPM order
+    shaft_tc_s: float | None = None    # first-order shaft lag toward the RPM order; containership 5
     roll_kinematics: bool = True
     first_step_noise: bool = True      # first step with the ELS noise terms (eq. 4.15-4.17)
     prime_speed_update: bool = True    # prime-I model: v = v' U[k+1], not v' U[k] (speed loss in turns)
@@ -103,13 +122,27 @@ class PredictConfig:
     speed_bound_factor: float = 1.5    # ... nor one faster than this x max(fastest seen, U0)
 
     def __post_init__(self) -> None:
-        if not (self.horizon_s > 0 and self.track_every_s > 0 and self.length_m > 0 and self.u0_mps > 0):
+        r = self.resolved() if self.length_m > 0 and self.u0_mps > 0 else self
+        if not (r.horizon_s is not None and r.horizon_s > 0 and r.track_every_s is not None
+                and r.track_every_s > 0 and self.length_m > 0 and self.u0_mps > 0):
             raise ValueError("predict.horizon_s, track_every_s, length_m and u0_mps must be positive")
         if not (self.rudder_limit_deg >= 0 and self.rudder_limit_default_deg > 0):
             raise ValueError("predict.rudder_limit_deg must be >= 0 (0 = learn) and rudder_limit_default_deg > 0")
         if not (self.roll_bound_factor >= 1 and self.speed_bound_factor >= 1):
             raise ValueError("predict.roll_bound_factor and speed_bound_factor must be >= 1")
 
+
+    def resolved(self, scale: ShipScale | None = None) -> PredictConfig:
+        """A copy with every unset figure derived from ``scale`` (default: this config's own
+        ``length_m`` and ``u0_mps``; ``SCALED``, docs/design.md sec. 3b): the horizon, the
+        track spacing and the steering-gear and shaft time constants in L/U0, so a
+        Froude-scaled model predicts the same nondimensional path as its ship. Idempotent."""
+        sc = scale or ShipScale(self.length_m, self.u0_mps)
+        r = resolve_scaled(self, SCALED, sc)
+        if r.rudder_rate_bounds_degps is None:
+            lo, hi = _RUDDER_RATE_BOUNDS_LU
+            r = dataclasses.replace(r, rudder_rate_bounds_degps=(sc.to_si(lo, 0, 1), sc.to_si(hi, 0, 1)))
+        return r
 
 class RudderRateEstimator:
     """Rudder slew rate seen in recent rudder moves (steering-gear rate limit).
@@ -124,7 +157,7 @@ class RudderRateEstimator:
     ``rudder_rate_bounds_degps``."""
 
     def __init__(self, cfg: PredictConfig) -> None:
-        self.cfg = cfg
+        self.cfg = cfg = cfg.resolved()
         self._hist: deque[tuple[float, float]] = deque()   # (t, delta) over the baseline
         self._peaks: deque[float] = deque(maxlen=max(1, cfg.rudder_rate_moves))
         self._move_peak = 0.0
@@ -172,7 +205,7 @@ class RudderLimitEstimator:
     angle, raised whenever the rudder is seen beyond it. Per rudder (effective / n rudders)."""
 
     def __init__(self, cfg: PredictConfig) -> None:
-        self.cfg = cfg
+        self.cfg = cfg = cfg.resolved()
         self.limit_rad = math.nan          # nan until a saturation has been seen
         self._park_t = math.nan
         self._park_delta = math.nan
@@ -197,7 +230,7 @@ class Envelope:
     must stay within (module docstring, numeric totality)."""
 
     def __init__(self, cfg: PredictConfig) -> None:
-        self.cfg = cfg
+        self.cfg = cfg = cfg.resolved()
         self.max_roll_rad = 0.0
         self.max_speed_mps = 0.0
         self.n_roll = 0              # roll samples seen
@@ -227,7 +260,7 @@ class Predictor:
     call ``predict`` at the publication rate."""
 
     def __init__(self, cfg: PredictConfig | None = None) -> None:
-        self.cfg = cfg or PredictConfig()
+        self.cfg = (cfg or PredictConfig()).resolved()   # unset figures from its length_m, u0_mps
         if self.cfg.predictor not in PREDICTORS or self.cfg.fallback not in ("dr", "ctrv"):
             raise ValueError(f"unknown predictor {self.cfg.predictor!r} / fallback {self.cfg.fallback!r}")
         self.rudder_rate = RudderRateEstimator(self.cfg)

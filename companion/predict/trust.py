@@ -22,9 +22,9 @@ class TrustStage:
 
     def __init__(self, cfg: CorridorConfig, pcfg, length_m: float) -> None:
         self.cfg = cfg
-        self.pcfg = pcfg
+        self.pcfg = pcfg.resolved()    # unset figures from its length_m, u0_mps (docs/design.md 3b)
         self.length_m = length_m
-        self.corridor = Corridor(cfg, pcfg)
+        self.corridor = Corridor(cfg, self.pcfg)
         self.advice: RudderAdvice = NO_ADVICE
         self._next_advice = -math.inf
         self.advice_every_s = 5.0

@@ -39,12 +39,12 @@ def _f(x: float, nd: int) -> str:
     return s[1:] if s.startswith("-") and float(s) == 0.0 else s
 
 
-def _lat(lat_deg: float) -> tuple[str, str]:
-    return format_lat(lat_deg, 5)
+def _lat(lat_deg: float, decimals: int = 5) -> tuple[str, str]:
+    return format_lat(lat_deg, decimals)
 
 
-def _lon(lon_deg: float) -> tuple[str, str]:
-    return format_lon(lon_deg, 5)
+def _lon(lon_deg: float, decimals: int = 5) -> tuple[str, str]:
+    return format_lon(lon_deg, decimals)
 
 
 def _utc(unix_s: float) -> tuple[str, str]:
@@ -74,6 +74,18 @@ class NmeaConfig:
     ror: bool = True
     gps_sats: int = 10
     gps_hdop: float = 0.9
+    # decimals of the speed fields (kn: SOG, VBW, VHW) and of the lat/lon minutes; a Froude
+    # model's instruments need more (``for_scale``) or the field format, not the sensor,
+    # sets their resolution
+    speed_decimals: int = 2
+    position_decimals: int = 5
+
+    @classmethod
+    def for_scale(cls, s: float, **kw) -> NmeaConfig:
+        """Field decimals that keep Froude-scaled instruments (length ratio ``s``: speeds x
+        sqrt(s), positions x s) at the full-scale resolution in the ship's units."""
+        extra = lambda f: max(0, math.ceil(-math.log10(f) - 1e-9))  # noqa: E731
+        return cls(speed_decimals=2 + extra(math.sqrt(s)), position_decimals=5 + extra(s), **kw)
 
 
 class RollStats:
@@ -186,11 +198,12 @@ class NmeaRenderer:
             return []
         v = r.values
         hms, dmy = _utc(unix_s)
-        la, ns = _lat(v["lat_deg"])
-        lo, ew = _lon(v["lon_deg"])
-        sog, cog = _f(v["sog_kn"], 2), _f(v["cog_deg"], 1)
+        nd, pd = self.config.speed_decimals, self.config.position_decimals
+        la, ns = _lat(v["lat_deg"], pd)
+        lo, ew = _lon(v["lon_deg"], pd)
+        sog, cog = _f(v["sog_kn"], nd), _f(v["cog_deg"], 1)
         q = "1" if r.valid else "0"
-        kmh = _f(v["sog_kn"] * 1.852, 2)
+        kmh = _f(v["sog_kn"] * 1.852, nd)
         return [
             sentence("GP", "GGA", [hms, la, ns, lo, ew, q, f"{self.config.gps_sats:02d}",
                                    _f(self.config.gps_hdop, 1), "0.0", "M", "0.0", "M", "", ""]),
@@ -203,15 +216,16 @@ class NmeaRenderer:
         v = r.values
         st = "A" if r.valid else "V"
         out = []
+        nd = self.config.speed_decimals
         if self.config.vbw:
             out.append(sentence("VD", "VBW", [
-                _f(v["water_long_kn"], 2), _f(v["water_trans_kn"], 2), st,
-                _f(v["ground_long_kn"], 2), _f(v["ground_trans_kn"], 2), st]))
+                _f(v["water_long_kn"], nd), _f(v["water_trans_kn"], nd), st,
+                _f(v["ground_long_kn"], nd), _f(v["ground_trans_kn"], nd), st]))
         if self.config.vhw:
             # heading: the last gyro heading (empty until there is one), as an integrated log
             kn = v["water_long_kn"]
             out.append(sentence("VD", "VHW", [_opt(self._heading_deg, 1), "T", "", "M",
-                                              _f(kn, 2), "N", _f(kn * 1.852, 2), "K"]))
+                                              _f(kn, nd), "N", _f(kn * 1.852, nd), "K"]))
         return out
 
     def _current(self, r: SensorReading, unix_s: float) -> list[str]:
