@@ -175,6 +175,7 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
                         rec[("need", fr)] = math.sqrt(float(Calibrator.needed_factor2(pt, ellipse_k(0.95) ** 2)[0]))
                         rec[("f", fr)] = float(cor.calib.factor_at(np.array([offs[i]]), 0.95)[0])
                         rec[("raw", fr)] = (float(raw_a[i]) / L, float(raw_c[i]) / L, float(cur_m[i]) / L)
+                        rec[("alcx", fr)] = (al / L, cx / L)
                     recs.append(rec)
                 if k % trial_every == 0 and tr.t_s >= YOUNG_LU * LU and p.model_usable:
                     t0 = time.perf_counter()
@@ -191,7 +192,11 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
                         al, cx = _along_cross(tp, len(tp.path) - 1, dn, de)
                         inside = (al / tp.along_hw_m[-1]) ** 2 + (cx / tp.cross_hw_m[-1]) ** 2 <= 1.0 \
                             if tp.along_hw_m and math.isfinite(tp.along_hw_m[-1]) else True
+                        ratio = math.hypot(al / tp.along_hw_m[-1], cx / tp.cross_hw_m[-1]) \
+                            if tp.along_hw_m and math.isfinite(tp.along_hw_m[-1]) else 0.0
                         trials.append({"err": math.hypot(dn, de) / L, "inside": bool(inside), "label": tp.trial,
+                                       "ratio": ratio, "al": al / L, "cx": cx / L, "dpsi": _dpsi(tp),
+                                       "hwa": tp.along_hw_m[-1] / L, "hwc": tp.cross_hw_m[-1] / L,
                                        "t_lu": tr.t_s / LU, "hw": max(tp.along_hw_m[-1], tp.cross_hw_m[-1]) / L,
                                        "ms": 1e3 * dt / max(1, len(tps))})
                     if roll_seen >= ADVICE_MIN_ROLL_DEG:
@@ -221,6 +226,11 @@ def _advice_cases(sim, stage, s, m, ident, ce, pred, limit_deg: float, h_steps: 
             case["ok"] = case["true_max"] < limit_deg
         out.append(case)
     return out
+
+
+def _dpsi(p) -> float:
+    """Heading change over the path (deg, + to starboard)."""
+    return (p.path[-1][3] - p.path[0][3] + 180.0) % 360.0 - 180.0
 
 
 def _along_cross(p, i: int, dn: float, de: float) -> tuple[float, float]:
@@ -363,7 +373,8 @@ def main(argv=None) -> int:
     names = a.only or (list(SCENARIOS) + list(FLEET))
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
-        over = {k: float(v) for k, v in (x.split("=", 1) for x in a.corridor)}
+        defaults = CorridorConfig()
+        over = {k: type(getattr(defaults, k))(float(v)) for k, v in (x.split("=", 1) for x in a.corridor)}
         results = list(ex.map(run, names, [a.every_lu] * len(names), [a.duration_lu] * len(names),
                               [over] * len(names)))
     print(table(results))

@@ -79,6 +79,7 @@ class CorridorConfig:
     current_unknown_std_mps: float = 0.25   # no estimate yet: a tidal current's prior (~0.5 kn),
                                             # or the GPS-minus-log speed if larger
     turn_rel: float = 0.02          # model-structure term: relative error of the heading change (turn_error)
+    order_rel: float = 0.1          # a new order's (trials, advice) response: relative error (order_error)
     # calibration on the ship's own track (hindcasts)
     calib_every_H: float = 1 / 48   # a hindcast every this share of the horizon (2.5 s of 120 s) ...
     calib_buckets: int = 12         # ... its offsets grouped in this many buckets (10 s wide)
@@ -510,6 +511,9 @@ class Spread:
     roll_diverged: np.ndarray        # bool (T,): members' max roll unbounded / non-finite
     nominal: EnsembleRun             # member 0 of each path (T, 1, K+1)
     current_std_mps: float = 0.0     # the current's uncertainty, 1 sigma per axis (``current_std``)
+    # an order's extrapolation beyond the calibrated model (trials, advice): along, cross (T, K+1) m
+    extra_along_m: np.ndarray | None = None
+    extra_cross_m: np.ndarray | None = None
 
 
 def _robust_std(dev: np.ndarray) -> np.ndarray:
@@ -546,6 +550,33 @@ def turn_error(run: EnsembleRun) -> tuple[np.ndarray, np.ndarray]:
     tn = np.where(sp > 1e-6, vn / sp, np.cos(psi))
     te = np.where(sp > 1e-6, ve / sp, np.sin(psi))
     return zn * tn + ze * te, -zn * te + ze * tn
+
+
+def order_error(run: EnsembleRun) -> tuple[np.ndarray, np.ndarray]:
+    """|along|, |cross| (m, (T, K+1)) of each path's nominal member from the last path's (the
+    held orders), in the axes of each path's course: a trial's response to its new order. The
+    hindcasts calibrate the model on orders the ship was given; a new order is an
+    extrapolation (a rudder angle it was not steered at, a speed it has not run at), so its
+    response is taken as uncertain by a share of itself, nil for the held orders."""
+    dn = run.north_m[:, 0, :] - run.north_m[-1:, 0, :]
+    de = run.east_m[:, 0, :] - run.east_m[-1:, 0, :]
+    vn, ve = run.vn_mps[:, 0, :], run.ve_mps[:, 0, :]
+    sp = np.hypot(vn, ve)
+    with np.errstate(all="ignore"):
+        tn = np.where(sp > 1e-6, vn / sp, np.cos(run.psi_rad[:, 0, :]))
+        te = np.where(sp > 1e-6, ve / sp, np.sin(run.psi_rad[:, 0, :]))
+    return np.abs(dn * tn + de * te), np.abs(-dn * te + de * tn)
+
+
+def _first_paths(x, n: int):
+    """An EnsembleRun or Spread with only its first ``n`` paths (arrays along the path axis)."""
+    out = {}
+    for f in dataclasses.fields(x):
+        v = getattr(x, f.name)
+        if f.name != "t_s" and isinstance(v, np.ndarray) and v.ndim >= 1:
+            v = v[:n]
+        out[f.name] = v
+    return type(x)(**out)
 
 
 def _spread(run: EnsembleRun, roll_bias_rad: float, turn_rel: float = 0.0) -> Spread:
@@ -816,16 +847,28 @@ class Corridor:
             rudder_rate_radps: float, spread_only: bool = False) -> tuple[Spread, EnsembleRun] | None:
         """The ensemble for ``schedules`` from ``state``; ``spread_only``: its members' paths are
         not published (the held-order corridor: the predictor draws the path), so the cheaper
-        "ab2" scheme is used where stable."""
+        "ab2" scheme is used where stable. Otherwise (trials, advice: new orders) the held-order
+        path runs in the same batch and each path's departure from it, the model's response
+        to the new order, is taken as uncertain by ``order_rel`` of itself (``order_error``)."""
         ep = self.params(ident, model)
         if ep is None:
             return None
+        extra = not spread_only and self.cfg.order_rel > 0
+        scheds = list(schedules) + ([OrderSchedule.held()] if extra else [])
         t_nodes = self.nodes(model)
-        inp = input_track(state, schedules, t_nodes, self.pcfg, rudder_rate_radps)
+        inp = input_track(state, scheds, t_nodes, self.pcfg, rudder_rate_radps)
         run = integrate(ep, self.start(state, current, ep.n_members), inp, t_nodes,
                         self.pcfg.roll_kinematics, self._scheme(ep, t_nodes) if spread_only else "heun")
         sp = spread(run, roll_bias(model, self.pcfg), self.cfg.turn_rel)
-        return dataclasses.replace(sp, current_std_mps=self.current_std(state, current)), run
+        sp = dataclasses.replace(sp, current_std_mps=self.current_std(state, current))
+        if extra:
+            ea, ec = order_error(run)
+            n = len(schedules)
+            run = _first_paths(run, n)
+            sp = dataclasses.replace(_first_paths(sp, n), nominal=_first_paths(sp.nominal, n),
+                                     extra_along_m=self.cfg.order_rel * ea[:n],
+                                     extra_cross_m=self.cfg.order_rel * ec[:n])
+        return sp, run
 
     def calibrate(self, sp: Spread, j: int, t_off: np.ndarray, nominal_roll: tuple[float, float],
                   start_roll_deg: float, probability: float | None = None) -> CorridorResult:
@@ -837,6 +880,12 @@ class Corridor:
         f = self.calib.factor_at(t_off, p)
         k = ellipse_k(p)
         cur = sp.current_std_mps * t_off
+        if sp.extra_along_m is not None and sp.extra_cross_m is not None:
+            # a new order's extrapolation: not calibrated on the track (it has not sailed it)
+            cur_a = np.hypot(cur, np.interp(t_off, sp.t_s, sp.extra_along_m[j]))
+            cur_x = np.hypot(cur, np.interp(t_off, sp.t_s, sp.extra_cross_m[j]))
+        else:
+            cur_a = cur_x = cur
         hw_roll = interval_z(p) * self.calib.roll_factor(p)
         known = not bool(sp.roll_diverged[j])
         ivs = []
@@ -850,7 +899,7 @@ class Corridor:
         if not known:
             ivs = [(math.nan, math.nan), (math.nan, math.nan)]
         with np.errstate(over="ignore", invalid="ignore"):   # an unbounded spread stays +inf
-            return CorridorResult(p, t_off, half_width(k, f, a, cur), half_width(k, f, x, cur), a, x, f,
+            return CorridorResult(p, t_off, half_width(k, f, a, cur_a), half_width(k, f, x, cur_x), a, x, f,
                                   ivs[0], ivs[1], known, cur)
 
     def attach(self, pred, state, model, ident, current, rudder_rate_radps: float):
