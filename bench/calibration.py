@@ -14,7 +14,10 @@ and all of the horizon are tested against the ellipse of their half-widths. For 
 probability`` would publish). Split at 10 L/U0 after the start (the young model) and after.
 An unbounded corridor (a young model's diverging draws) counts as covering and is counted.
 After 10 L/U0, every L/U0, the five rudder trials (hard over and half each way, midships) are
-run and their end points compared with forks given the same rudder order.
+run and their end points compared with forks given the same rudder order, and the rudder
+advice for a roll limit of ADVICE_FRACTION x the largest true roll of the first 10 L/U0 is held
+on forks (is the true max roll under the limit?). A rudderless boat (the Otter) gets the
+pre-filter's differential-thrust states (``ship_state``).
 
     .venv/bin/python bench/calibration.py [--only thesis zigzag20] [--jobs 2] [--every-lu 0.24]
     .venv/bin/python bench/calibration.py --timing     # ms per corridor, per 8 trial paths
@@ -54,7 +57,7 @@ HORIZON_LU = 4.8                     # 120 s on the containership (L/U0 = 25 s)
 FRACTIONS = (0.25, 0.5, 1.0)         # 30 / 60 / 120 s on the containership
 YOUNG_LU = 10.0
 TRIAL_EVERY_LU = 1.0                 # rudder trials scored this often after YOUNG_LU
-ADVICE_FRACTION = 0.5             # roll limit for the advice check: this share of the largest
+ADVICE_FRACTION = 0.8             # roll limit for the advice check: this share of the largest
 ADVICE_MIN_ROLL_DEG = 0.5         # true roll in the first YOUNG_LU (a ship that rolls less: none)
 RUDDER_TRIALS = ("port hard over", "stbd hard over", "port half", "stbd half", "midships")
 

@@ -209,3 +209,21 @@ def test_calibration_scales_the_model_spread_not_the_current_and_counts_divergen
         cal.add(np.array([115.0]), math.nan, math.nan, 1.0, 1.0, 2.0)
     assert cal.factors()[-1] == cfg.inflation_max
     assert cal.factors(0.5)[-1] == pytest.approx(3.0, rel=0.35)   # misses beyond the median
+
+
+def test_a_new_orders_response_is_uncertain_and_the_held_orders_are_not():
+    """Trials run beside the held-order path (companion.predict.corridor.order_error): their
+    extra spread is nil for the held orders and grows with the departure of a hard-over path
+    from it; the held-order path is not returned."""
+    from companion.predict.corridor import OrderSchedule
+    idf = identified()
+    inst = idf.instants[0]
+    cor = idf.stage.corridor
+    hard = OrderSchedule(((0.0, math.radians(20.0), math.nan),))
+    sp, run = cor.run(inst.state, inst.model, idf.ident, inst.current, [OrderSchedule.held(), hard],
+                      idf.predictor.rudder_rate.rate_radps)
+    assert sp.along_std_m.shape[0] == 2 and run.north_m.shape[0] == 2 and sp.extra_cross_m.shape[0] == 2
+    assert np.max(sp.extra_along_m[0]) < 1e-6 and np.max(sp.extra_cross_m[0]) < 1e-6
+    gap = math.hypot(run.north_m[1, 0, -1] - run.north_m[0, 0, -1], run.east_m[1, 0, -1] - run.east_m[0, 0, -1])
+    assert math.hypot(sp.extra_along_m[1, -1], sp.extra_cross_m[1, -1]) == pytest.approx(
+        cor.cfg.order_rel * gap, rel=1e-6)

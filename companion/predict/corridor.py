@@ -79,7 +79,7 @@ class CorridorConfig:
     current_unknown_std_mps: float = 0.25   # no estimate yet: a tidal current's prior (~0.5 kn),
                                             # or the GPS-minus-log speed if larger
     turn_rel: float = 0.02          # model-structure term: relative error of the heading change (turn_error)
-    order_rel: float = 0.1          # a new order's (trials, advice) response: relative error (order_error)
+    order_rel: float = 0.1          # a new order's (trial) response: relative error (order_error)
     # calibration on the ship's own track (hindcasts)
     calib_every_H: float = 1 / 48   # a hindcast every this share of the horizon (2.5 s of 120 s) ...
     calib_buckets: int = 12         # ... its offsets grouped in this many buckets (10 s wide)
@@ -962,7 +962,7 @@ class Corridor:
             # since the publication is the forward corridor's current term (``current_std``)
             cur_std = np.zeros_like(nodes)
             was = pub.current
-            if was is not None and was.valid:
+            if was is not None and was.valid and span >= 0.9 * H:   # its change over a whole horizon
                 ch = 0.5 * ((was.vn_mps - cur_now.vn_mps) ** 2 + (was.ve_mps - cur_now.ve_mps) ** 2)
                 if math.isfinite(ch):
                     self._cur_change.append(ch)
