@@ -76,32 +76,32 @@ def test_unexcited_roll_runs_sway_yaw_and_says_why():
 
 
 @pytest.mark.parametrize("roll", [True, False])
-def test_biases_physical_without_bias(container_zigzag20, roll):
-    """No sensor bias in the data: after 8 L/U0 the identified rudder bias averages within
-    0.3 deg of 0; with the roll rows 90 % of the instants are within 1 deg. Without roll the
-    bias term also takes up the unmodelled heel's yaw moment over the forgetting memory
-    (measured: up to 2.7 deg), still inside the 5 deg bound. The hull damps (own linear
-    coefficients and cross-flow drag terms <= 0)."""
+@pytest.mark.parametrize("bias_deg", [0.0, 3.0])
+def test_rudder_bias_within_1_deg_of_the_truth(container_zigzag20, roll, bias_deg):
+    """The published rudder bias against the simulator's truth: none in the data, or a 3 deg
+    rudder sensor bias. After the 12 L/U0 warm-up every estimate is within 1 deg of the truth
+    with the roll rows and without (the bias term of each fast row also takes up the
+    nonlinear hull's misfit over a zig-zag half-period, measured up to 2.1 deg without roll;
+    the published bias has the slow memory ``bias_memory_LU``, docs/design.md sec. 5). The
+    hull damps all the while (own linear coefficients and cross-flow drag terms <= 0)."""
     spec, states = container_zigzag20
     ident = Identifier(_cfg(spec), vessel="v")
     T = spec.length_m / spec.u0_mps
     b = []
     for s in states:
+        s = dataclasses.replace(s, delta_rad=s.delta_rad + math.radians(bias_deg))
         if not roll:
             s = dataclasses.replace(s, valid=s.valid - {"p_radps", "phi_rad"})
         ident.update(s)
-        if s.t_s > 8 * T and s.t_s % 5.0 < 0.3:
+        if s.t_s > 12 * T and s.t_s % 5.0 < 0.3:
             m = ident.snapshot()
-            b.append(math.degrees(m.bias_rudder_rad))
+            b.append(math.degrees(m.bias_rudder_rad) - bias_deg)
             yaw = m.outputs.index("r")
             assert m.N_p[yaw][m.terms.index("|r|r")] <= 1e-12
             assert m.N_p[m.outputs.index("v")][m.terms.index("|v|v")] <= 1e-12
             assert all(m.A_p[i][m.states.index(o)] <= 1e-12 for i, o in enumerate(m.outputs))
     assert ident.snapshot().kind == ("sway_roll_yaw" if roll else "sway_yaw")
-    assert abs(float(np.mean(b))) < 0.3
-    assert float(np.max(np.abs(b))) <= 5.0
-    if roll:
-        assert np.percentile(np.abs(b), 90) < 1.0
+    assert len(b) > 20 and float(np.max(np.abs(b))) < 1.0, np.round(b, 2)
 
 
 def test_bias_bounded_inside_the_regression(container_zigzag20):

@@ -224,6 +224,11 @@ class IdentConfig:
     # Physical bounds kept inside the regression (parameter projection, ``_project``): each
     # bias term explains at most a rudder and a roll sensor bias of this size; 0 = unbounded
     bias_max_deg: float = 5.0
+    # memory (L/U0) of the published sensor biases: a sensor bias is constant over a voyage,
+    # while each regression's bias term, with the fast terms' memory (forget_LU), also takes up
+    # the nonlinear hull's misfit over part of a manoeuvre (``SlowBias``); 0 = the present
+    # bias terms' solution unaveraged
+    bias_memory_LU: float = 8.0
     # the hull only ever damps its own motion: each output's own linear coefficient (sway
     # Y_v, roll K_p, yaw N_r over their masses; the added-mass coupling is small beside them)
     # and the cross-flow drag terms |v|v (sway) and |r|r (yaw) are <= 0. A course-unstable hull
@@ -247,6 +252,8 @@ class IdentConfig:
             raise ValueError("identify.length_m, u0_mps and h_s must be positive")
         if not (self.forget_LU > 0 and self.surge_forget_LU > 0):
             raise ValueError("identify.forget_LU and surge_forget_LU must be positive")
+        if not (self.bias_memory_LU >= 0 and self.bias_max_deg >= 0):
+            raise ValueError("identify.bias_memory_LU and bias_max_deg must be >= 0, e.g. 8 and 5")
         r = self.resolved()
         if not (r.diff_window_s >= 0 and r.surge_diff_window_s >= 0):
             raise ValueError("identify.diff_window_s and surge_diff_window_s must be >= 0")
@@ -374,6 +381,49 @@ _ABSURD = {"v": 1.0, "p": 50.0, "r": 4.0, "phi": 1.3}
 _NUMERIC = (ArithmeticError, ValueError, np.linalg.LinAlgError)
 
 
+class SlowBias:
+    """The published rudder and roll sensor biases on a slow time scale (docs/design.md sec. 5;
+    Pollard 2003 sec. V.E.2). Each lateral row's bias term ``e0 = -(B delta_b + A_phi phi_b)``
+    is identified with the fast terms' memory, so over part of a manoeuvre it also takes up the
+    nonlinear hull's misfit, and the ratio e0 / B amplifies that wherever the rudder gain B is
+    small or changing. A sensor bias is constant over a voyage: here every regression step's
+    rows enter one exponentially weighted least-squares problem with the longer memory
+    ``memory_steps`` (normal equations ``N = mu N + M'M``, ``c = mu c + M'e0``, M = -[B A_phi]),
+    so an instant counts with its rudder gain squared (a poorly determined small gain counts
+    little) and the misfit of the turns to either side averages out. Rows without roll leave
+    the roll column zero; the roll bias is solved for only while the roll column is
+    determined."""
+
+    def __init__(self, memory_steps: float) -> None:
+        self.mu = 1.0 - 1.0 / memory_steps if memory_steps > 1.0 else 0.0
+        self.n00 = self.n01 = self.n11 = self.c0 = self.c1 = 0.0
+        self.n = 0
+
+    def add(self, B: list[float], A_phi: list[float], e0: list[float]) -> None:
+        """One step's rows (rudder gain, roll coefficient or 0, bias term)."""
+        mu = self.mu
+        n00, n01, n11, c0, c1 = mu * self.n00, mu * self.n01, mu * self.n11, mu * self.c0, mu * self.c1
+        for b, a, e in zip(B, A_phi, e0):
+            n00 += b * b
+            n01 += b * a
+            n11 += a * a
+            c0 -= b * e
+            c1 -= a * e
+        if math.isfinite(n00 + n01 + n11 + c0 + c1):
+            self.n00, self.n01, self.n11, self.c0, self.c1 = n00, n01, n11, c0, c1
+            self.n += 1
+
+    def solve(self) -> tuple[float, float]:
+        """(delta_bias_rad, phi_bias_rad); nan where not determined."""
+        n00, n01, n11 = self.n00, self.n01, self.n11
+        if not n00 > 0.0:
+            return math.nan, math.nan
+        det = n00 * n11 - n01 * n01
+        if n11 > 0.0 and det > 1e-9 * n00 * n11:
+            return (n11 * self.c0 - n01 * self.c1) / det, (n00 * self.c1 - n01 * self.c0) / det
+        return self.c0 / n00, math.nan
+
+
 class Identifier:
     """Feeds ShipStates to one MISO ELS per lateral output plus the surge estimator.
 
@@ -413,6 +463,9 @@ class Identifier:
         self._cons = self._bounds()
         self._bias_col = [ns + 1 + nt if b else -1 for b in self.bias_rows]
         self._bias_max = math.radians(cfg.bias_max_deg)
+        # the published biases' memory in steps; the fast rows join once past their own memory
+        self._slow_bias = SlowBias(cfg.bias_memory_LU * T / cfg.h_s) if cfg.bias_memory_LU > 0 else None
+        self._bias_from = int(round(cfg.forget_LU * T / cfg.h_s))
         self._iphi = self.states.index("phi") if "phi" in self.states else -1
         self._iv = self.states.index("v") if "v" in self.states else -1
         self._shelf: dict[str, tuple[Structure, list[MisoEstimator]]] = {}   # rows of structures left
@@ -558,7 +611,7 @@ class Identifier:
         keep = {k: getattr(self, k) for k in ("n_states", "n_invalid", "n_gaps", "n_absurd", "n_numeric",
                                                "n_rejected", "n_restructures", "not_saveable",
                                                "warm_start", "t_s", "roll_excitation", "_latch",
-                                               "n_updates", "n_ref_learned")}
+                                               "n_updates", "n_ref_learned", "_slow_bias")}
         old_structure, old_est = self.structure, self.est
         shelf = dict(self._shelf)
         shelf[old_structure.kind] = (old_structure, old_est)
@@ -609,6 +662,8 @@ class Identifier:
             if self.steering:   # another kind of steering input: its estimates mean nothing here
                 self.restructure(cfg.model, f"steering input now {steering}")
                 cfg = self.cfg
+                if self._slow_bias is not None:
+                    self._slow_bias = SlowBias(1.0 / (1.0 - self._slow_bias.mu))
             self.steering = steering
         if not state.ok(*self._need_t) or not steering or not all(map(math.isfinite, vals)) \
                 or not math.isfinite(state.t_s):
@@ -681,6 +736,8 @@ class Identifier:
             self._bank.update(self.est, xr, ys)
             for i, est in enumerate(self.est):
                 self._project(i, est)
+            if self._slow_bias is not None and self.est[0].n_updates > self._bias_from:
+                self._add_slow_bias()
         srec = None
         if surge_ok and math.isfinite(prev.v_mps):
             s = np.array(surge_columns(prev.u_mps, prev.v_mps, prev.r_radps, prev.delta_sq_rad2,
@@ -757,6 +814,18 @@ class Identifier:
             den = float(a @ Pa)
             if excess > 0.0 and den > 0.0:
                 th -= Pa * (excess / den)
+
+    def _add_slow_bias(self) -> None:
+        ns, ip = len(self.states), self._iphi
+        B, A, E = [], [], []
+        for est, j in zip(self.est, self._bias_col):
+            if j >= 0:
+                th = est.theta
+                B.append(float(th[ns]))
+                A.append(float(th[ip]) if ip >= 0 else 0.0)
+                E.append(float(th[j]))
+        if B:
+            self._slow_bias.add(B, A, E)
 
     def _lateral_params(self):
         """(A_p, B_p, e0_p, C, eps, N_p) from the estimators (layout [states, delta, terms, 1])."""
@@ -970,6 +1039,10 @@ class Identifier:
         K, T = nomoto_KT(A, B, self.states.index("r"))
         A_phi = A_p[:, self.states.index("phi")] if "phi" in self.states else None
         db, pb = sensor_biases(B_p, A_phi, e0_p, self.bias_rows)
+        if self._slow_bias is not None and self._slow_bias.n:
+            db, pb = self._slow_bias.solve()
+            if A_phi is None:
+                pb = math.nan
         traces = {o: e.trace for o, e in zip(self.outputs, self.est)}
         conds = {o: e.cond for o, e in zip(self.outputs, self.est)}
         sa = np.zeros(len(self.surge_names))
