@@ -7,7 +7,8 @@ Every scenario of the accuracy suite (bench/accuracy.py: nonlinear containership
 rudder) and, for the fleet, the containership Froude-scaled 1:50, the KVLCC2 and the Otter
 (zig-zag 20/20 and the seeded random helm, times in L/U0): the companion's identifier, current
 estimator, predictor and corridor stage (companion.predict.trust) fed perfect-sensor states at
-5 Hz, publishing at 1 Hz as the pipeline does, horizon 4.8 L/U0; every ``--every-lu`` L/U0 the
+125 per L/U0, publishing 25 per L/U0 as the pipeline does (5 Hz and 1 Hz on the containership),
+horizon 4.8 L/U0; every ``--every-lu`` L/U0 the
 true ship is forked with the present orders held and the published path's points at 1/4, 1/2
 and all of the horizon are tested against the ellipse of their half-widths. For the 50 and 90
 % rows the same ensemble spread is calibrated at that probability (what ``[corridor]
@@ -62,8 +63,7 @@ ADVICE_MIN_ROLL_DEG = 0.5         # true roll in the first YOUNG_LU (a ship that
 RUDDER_TRIALS = ("port hard over", "stbd hard over", "port half", "stbd half", "midships")
 
 # fleet: (ship, Froude scale, scenario name in L/U0 (sim_bridge.sim.manoeuvres), rudder limit
-# deg or None = the ship's own, run length in L/U0: the small craft's 5 Hz states are fewer per
-# L/U0, so their identification needs more L/U0)
+# deg or None = the ship's own, run length in L/U0)
 FLEET = {
     "container_1:50_zigzag20": ("containership", 1 / 50, "zigzag20", 20.0, 60.0),
     "container_1:50_random_helm": ("containership", 1 / 50, "random_helm", 20.0, 60.0),
@@ -74,13 +74,28 @@ FLEET = {
 }
 
 
+def rates(L: float, U0: float) -> tuple[float, float]:
+    """(estimator step, publication interval) in s as the pipeline derives them from L and U0
+    (companion.filter.prefilter: 125 states per L/U0; companion.app.config: 25 predictions per
+    L/U0; 0.2 s and 1 s for the containership)."""
+    from companion.app.config import OutputsConfig
+    from companion.filter.prefilter import PreFilter, PreFilterConfig
+    scale = ShipScale(L, U0)
+    return PreFilter(PreFilterConfig(), scale).h_s, 1.0 / float(OutputsConfig().resolved(scale).predict_rate_hz or 1.0)
+
+
 def _sim(name: str) -> tuple[Simulator, float]:
+    """The scenario's simulator, its step a whole fraction of the ship's estimator step."""
     if name in SCENARIOS:
         make, over, _ = SCENARIOS[name]
         return Simulator(SimConfig(model="nonlinear", rudder_limit_deg=20.0, step_s=0.1, seed=1, **over), make()), 20.0
     ship, scale, scen, lim, _ = FLEET[name]
-    T = Simulator(SimConfig(ship=ship, scale=scale, seed=1), None).ship.time_s
-    sim = Simulator(SimConfig(ship=ship, scale=scale, rudder_limit_deg=lim, seed=1), get_scenario(scen, T))
+    probe = Simulator(SimConfig(ship=ship, scale=scale, seed=1), None)
+    T = probe.ship.time_s
+    h_est, _ = rates(probe.ship.length_m, probe.ship.u0_mps)
+    step = h_est / math.ceil(h_est / probe.h - 1e-9)
+    sim = Simulator(SimConfig(ship=ship, scale=scale, rudder_limit_deg=lim, seed=1, step_s=step),
+                    get_scenario(scen, T))
     return sim, float(sim.cfg.rudder_limit_deg)
 
 
@@ -108,7 +123,7 @@ def ship_state(sim: Simulator, tr):
 
 
 def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = None) -> dict:
-    """One scenario: states at 5 Hz, publication at 1 Hz (the pipeline's rates), a held-order
+    """One scenario: states and publication at the pipeline's rates (``rates``), a held-order
     fork every ``every_lu`` L/U0 scored at the FRACTIONS of the 4.8 L/U0 horizon, and after
     YOUNG_LU the rudder trials every TRIAL_EVERY_LU against forks given the same orders."""
     from companion.predict.trial import standard_trials
@@ -118,9 +133,10 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
     spec = sim.ship
     L, U0 = spec.length_m, spec.u0_mps
     LU = L / U0
-    H = HORIZON_LU * LU
     h = sim.h
-    ident = Identifier(IdentConfig(length_m=L, u0_mps=U0))
+    h_est, pub_s = rates(L, U0)
+    H = math.ceil(HORIZON_LU * LU / h_est - 1e-9) * h_est     # on the model's step grid
+    ident = Identifier(IdentConfig(length_m=L, u0_mps=U0, h_s=h_est))
     cur = CurrentEstimator(scale=ShipScale(L, U0))
     pcfg = PredictConfig(rudder_limit_deg=lim, horizon_s=H, track_every_s=H / 60.0, length_m=L, u0_mps=U0)
     pred = Predictor(pcfg)
@@ -130,8 +146,8 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
     recs, trials, advice = [], [], []
     roll_seen = 0.0                 # the largest true roll in the first YOUNG_LU (deg)
     n_steps = int(round(duration_lu * LU / h))
-    st_every = max(1, int(round(0.2 / h)))
-    pub_every = max(1, int(round(1.0 / h)))
+    st_every = max(1, int(round(h_est / h)))
+    pub_every = st_every * max(1, int(round(pub_s / h_est)))
     fork_every = max(pub_every, int(round(every_lu * LU / h / pub_every)) * pub_every)
     trial_every = max(pub_every, int(round(TRIAL_EVERY_LU * LU / h / pub_every)) * pub_every)
     h_steps = int(round(H / h))
