@@ -128,6 +128,27 @@ def test_scale_option_and_errors(capsys):
         main(["run", "--scale", "50:1", "--scenario", "zigzag10"])
 
 
+def test_froude_sensors_option(tmp_path):
+    """``--scale 1:50 --froude-sensors``: the instruments of the full-scale ship's
+    nondimensional quality, i.e. GGA sqrt(50) times as often per second (the same number per
+    L/U0) and SOG with one more decimal to carry the speed's resolution (docs/simulator.md)."""
+    from companion.formats.nmea_log import parse_logged_line
+
+    def gga_rate_and_sog_decimals(*extra):
+        log = tmp_path / f"l{len(extra)}.nmea"
+        assert main(["run", "--ship", "containership", "--scale", "1:50", "--scenario", "zigzag10",
+                     "--duration", "20", "--fast", "--nmea-log", str(log), *extra]) == 0
+        lines = [parse_logged_line(x) for x in log.read_text().splitlines()]
+        gga = [x.unix_s for x in lines if x.sentence[3:6] == "GGA"]
+        vtg = [x.sentence.split(",")[5] for x in lines if x.sentence[3:6] == "VTG"]
+        return (len(gga) - 1) / (gga[-1] - gga[0]), len(vtg[-1].split(".")[1])
+
+    rate_abs, dec_abs = gga_rate_and_sog_decimals()
+    rate_fr, dec_fr = gga_rate_and_sog_decimals("--froude-sensors")
+    assert rate_fr / rate_abs == pytest.approx(math.sqrt(50.0), rel=0.1)
+    assert dec_fr == dec_abs + 1
+
+
 @pytest.mark.parametrize("ship", ["containership", "lcontainer", "kvlcc2", "otter"])
 def test_every_output_for_every_ship(ship, tmp_path):
     """NMEA log, tlog, truth and held truth for each ship; rudder-less: per-shaft RPM 1/2, no

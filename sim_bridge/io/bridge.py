@@ -21,7 +21,7 @@ import time
 from typing import NamedTuple
 
 from sim_bridge.io.faults import FaultConfig, Faults, parse_drop, parse_gps_jump
-from sim_bridge.io.nmea_out import NmeaRenderer
+from sim_bridge.io.nmea_out import NmeaConfig, NmeaRenderer
 from sim_bridge.io.rover_mavlink import HelmOrder, RoverConfig, RoverEmulator
 from sim_bridge.io.sensors import SENSOR_NAMES, SensorConfig, SensorSuite
 
@@ -158,6 +158,10 @@ def add_bridge_arguments(parser: argparse.ArgumentParser) -> None:
                         "rot, order (ROR), gps, heading; e.g. --no-sensor roll,doppler. "
                         "'--no-sensor rudder' keeps the ROR order: a rudder-order-only bridge")
     s.add_argument("--no-noise", action="store_true", help="no white noise (bias, quantisation stay)")
+    s.add_argument("--froude-sensors", action="store_true",
+                   help="with --scale 1:N, instruments of the full-scale ship's nondimensional quality "
+                        "(rates x sqrt(N), position noise / N, speed noise / sqrt(N), NMEA fields with "
+                        "the decimals to carry them; default: the same absolute instruments as full scale)")
     s.add_argument("--sensor-seed", type=int, default=0, metavar="N", help="sensor noise seed (default 0)")
     s.add_argument("--rudder-bias", type=float, default=0.0, metavar="DEG",
                    help="rudder sensor bias, deg (thesis sec. V.E: +1.5)")
@@ -194,6 +198,9 @@ def sensor_config_from_args(args: argparse.Namespace, ship=None) -> SensorConfig
               rudder_bias_deg=getattr(args, "rudder_bias", 0.0),
               roll_bias_deg=getattr(args, "roll_bias", 0.0))
     cfg = SensorConfig.for_ship(ship, **kw) if ship is not None else SensorConfig(**kw)
+    scale = _froude_scale(args)
+    if scale != 1.0:
+        cfg = cfg.froude_scaled(scale)      # before the per-sensor options: those still win
     omit = [n.strip() for item in getattr(args, "no_sensor", []) or [] for n in item.split(",") if n.strip()]
     if omit:
         cfg = cfg.without(*omit)
@@ -209,6 +216,11 @@ def sensor_config_from_args(args: argparse.Namespace, ship=None) -> SensorConfig
                                  f"{', '.join(SENSOR_NAMES)} and VALUE >= 0, e.g. gps=5")
             cfg = cfg.with_spec(name, **{fld: x})
     return cfg
+
+
+def _froude_scale(args: argparse.Namespace) -> float:
+    """The length ratio the instruments are scaled by: --scale with --froude-sensors, else 1."""
+    return float(getattr(args, "scale", 1.0) or 1.0) if getattr(args, "froude_sensors", False) else 1.0
 
 
 def fault_config_from_args(args: argparse.Namespace) -> FaultConfig:
@@ -251,9 +263,9 @@ def build_bridge(sim, args: argparse.Namespace, nmea: bool = True, mavlink: bool
     steer, rpm = servo_scale(sim, args)
     rover = RoverEmulator(RoverConfig(default_rate_hz=rate, start_epoch_s=epoch, steer_full_deg=steer,
                                       rpm_full=rpm, skid_steer=sim.rudderless)) if mavlink else None
-    return Bridge(sim, SensorSuite(sensor_config_from_args(args, getattr(sim, "ship", None))) if nmea else None,
-                  NmeaRenderer() if nmea else None, rover, Faults(fault_config_from_args(args)),
-                  start_epoch_s=epoch)
+    sensors = SensorSuite(sensor_config_from_args(args, getattr(sim, "ship", None))) if nmea else None
+    renderer = NmeaRenderer(NmeaConfig.for_scale(_froude_scale(args))) if nmea else None
+    return Bridge(sim, sensors, renderer, rover, Faults(fault_config_from_args(args)), start_epoch_s=epoch)
 
 
 def _mavlink_url(url: str) -> tuple[str, int]:
