@@ -374,5 +374,5 @@ def run_live(cfg, quiet: bool = False, fresh: bool = False, duration_s: float | 
     log.info("companion: %d NMEA lines, %d MAVLink messages, %d states, %d predictions%s; %s",
              session.counts["nmea"], session.counts["mavlink"], pipe.n_states, pipe.n_predictions,
              "".join(f", {k} {v}" for k, v in lost.items() if v),
-             f"model saved to {store.last_target}" if saved else "model not saved (nothing identified)")
+             f"model saved to {store.last_target}" if saved else f"model not saved ({store.not_saved_why})")
     return rc

@@ -91,6 +91,7 @@ class ModelStore:
         self._saw_converged = False
         self.saves = 0
         self.last_target: Path | None = None
+        self.not_saved_why = "not saved yet"   # why the last save wrote nothing (the exit line says it)
         self._refused_told = False
 
     def load(self) -> dict | None:
@@ -134,13 +135,15 @@ class ModelStore:
         """Save if worth it; True when written. Never raises (a failure is logged)."""
         self._save_at = math.inf
         if pipe.ident is None or pipe.n_states == 0 or getattr(pipe.ident, "n_updates", 1) == 0:
+            self.not_saved_why = "nothing identified"
             return False
         why = getattr(pipe.ident, "not_saveable", None) or (
-            "produced a non-finite prediction" if getattr(pipe, "model_poisoned", False) else None)
+            "a non-finite prediction" if getattr(pipe, "model_poisoned", False) else None)
         if why:
+            self.not_saved_why = why
             if not self._refused_told:
                 self._refused_told = True
-                log.warning("model not saved (it %s); %s keeps the previous model", why, self.path)
+                log.warning("model not saved (%s); %s keeps the previous model", why, self.path)
             return False
         target = self.path
         if self._protect and not _converged(pipe):
@@ -156,6 +159,7 @@ class ModelStore:
                 self.candidate.unlink()
         except (OSError, ValueError, TypeError) as e:
             log.warning("cannot save the model to %s (%s): %s", target, reason, e)
+            self.not_saved_why = f"cannot write {target}"
             return False
         self.saves += 1
         self.last_target = target
