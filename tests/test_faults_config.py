@@ -2,6 +2,8 @@
 mistake of the issue's list is one line naming the key, the value and the allowed range, and
 ``run`` / ``replay`` refuse the same file with the same line before opening anything."""
 
+import dataclasses
+
 import pytest
 
 from companion.app.cli import main
@@ -50,6 +52,22 @@ def test_a_partial_nested_table_keeps_the_other_defaults(tmp_path):
     cfg = check_config(load_config(p))
     default = Config().prefilter.stale_s
     assert cfg.prefilter.stale_s == {**default, "heading": 2.5}
+
+
+def test_one_key_of_a_section_keeps_every_other_default_of_that_section(tmp_path):
+    """Config's sections have defaults of their own (the pre-filter holds back 0.2 s where
+    PreFilterConfig alone says 0): setting one key in a file must not reset the others. It
+    did: '[prefilter] gate_prob = 0.9999' (the default value) took the hold-back to 0 and the
+    stock zig-zag replay's 120 s error from 9.6 m to 30.8 m."""
+    p = tmp_path / "ship.toml"
+    p.write_text("[prefilter]\ngate_prob = 0.9999\n[identify]\nbias_max_deg = 4.0\n")
+    cfg = check_config(load_config(p))
+    default = Config()
+    assert default.prefilter.hold_back_s == 0.2
+    assert dataclasses.replace(cfg.prefilter, gate_prob=default.prefilter.gate_prob) == default.prefilter
+    assert cfg.identify.bias_max_deg == 4.0
+    assert dataclasses.replace(cfg.identify, bias_max_deg=default.identify.bias_max_deg) == default.identify
+    assert dataclasses.replace(cfg, prefilter=default.prefilter, identify=default.identify) == default
 
 
 def test_the_example_file_and_the_defaults_pass(tmp_path):

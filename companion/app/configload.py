@@ -70,9 +70,12 @@ def _table(value: Any, typ: Any, default: Any, where: str) -> dict:
     return out
 
 
-def from_dict(cls: type, data: dict, where: str = "") -> Any:
+def from_dict(cls: type, data: dict, where: str = "", base: Any = None) -> Any:
     """Instantiate dataclass ``cls`` from ``data``; unknown keys and wrong types raise
-    ConfigError naming the key and the expected form."""
+    ConfigError naming the key and the expected form. With ``base`` (the field's default
+    instance) the keys given overlay it: a section's other settings keep the enclosing
+    default (``Config.prefilter`` holds back 0.2 s, not ``PreFilterConfig``'s 0), so one key
+    set in a file never changes another."""
     if not isinstance(data, dict):
         raise ConfigError(f"[{where or cls.__name__}] must be a table, got {data!r}")
     hints = typing.get_type_hints(cls)
@@ -85,10 +88,14 @@ def from_dict(cls: type, data: dict, where: str = "") -> Any:
         name = f"{where}.{key}" if where else key
         if typing.get_origin(hints[key]) is dict:
             kwargs[key] = _table(value, hints[key], _default_of(known[key]), name)
+        elif dataclasses.is_dataclass(hints[key]) and isinstance(value, dict):
+            sub_base = getattr(base, key) if base is not None else _default_of(known[key])
+            kwargs[key] = from_dict(hints[key], value, name,
+                                    sub_base if dataclasses.is_dataclass(sub_base) else None)
         else:
             kwargs[key] = _coerce(value, hints[key], name)
     try:
-        return cls(**kwargs)
+        return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
     except (TypeError, ValueError) as e:
         # the whole file's cross-section checks name their keys themselves
         raise ConfigError(f"[{where}]: {e}" if where else str(e)) from None
