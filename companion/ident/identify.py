@@ -396,6 +396,10 @@ class SlowBias:
 
     def __init__(self, memory_steps: float) -> None:
         self.mu = 1.0 - 1.0 / memory_steps if memory_steps > 1.0 else 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every step (the memory stays)."""
         self.n00 = self.n01 = self.n11 = self.c0 = self.c1 = 0.0
         self.n = 0
 
@@ -663,7 +667,7 @@ class Identifier:
                 self.restructure(cfg.model, f"steering input now {steering}")
                 cfg = self.cfg
                 if self._slow_bias is not None:
-                    self._slow_bias = SlowBias(1.0 / (1.0 - self._slow_bias.mu))
+                    self._slow_bias.reset()
             self.steering = steering
         if not state.ok(*self._need_t) or not steering or not all(map(math.isfinite, vals)) \
                 or not math.isfinite(state.t_s):
