@@ -38,11 +38,12 @@ def _write(path, preds):
             w.write(p)
 
 
-def _from_held(held, tf, t_pred, frame, shift_n=0.0):
-    """A prediction at t_pred whose path is the held path from fork tf, re-based at t_pred."""
+def _from_held(held, tf, t_pred, frame, shift_n=0.0, step_s=2.0):
+    """A prediction at t_pred whose path is the held path from fork tf, re-based at t_pred,
+    with a point every step_s up to 120 s (or the first step beyond)."""
     hp = held[tf]
     pts = []
-    for off in range(0, 121, 2):
+    for off in step_s * np.arange(int(math.ceil(120.0 / step_s - 1e-9)) + 1):
         th = off + (t_pred - tf)
         lat = float(np.interp(th, hp[:, 0], hp[:, 1]))
         lon = float(np.interp(th, hp[:, 0], hp[:, 2]))
@@ -53,18 +54,23 @@ def _from_held(held, tf, t_pred, frame, shift_n=0.0):
                       path=pts, max_roll_port_deg=0.0, max_roll_stbd_deg=0.0)
 
 
-def test_exact_and_shifted_predictions_score_their_error(run, tmp_path):
+@pytest.mark.parametrize("step_s", [2.0, 3.212])   # 3.212 s: the KVLCC2's track step (4.8 L/U0 / 60)
+def test_exact_and_shifted_predictions_score_their_error(run, tmp_path, step_s):
+    """The score is read at 30, 60 and 120 s whether or not those are points of the path
+    (its step follows the ship's L/U0, not whole seconds)."""
     d, samples, frame = run
     held = read_held(d / "held.csv")
-    exact = [_from_held(held, tf, tf + 2.0, frame) for tf in (100.0, 150.0, 170.0)]
-    shifted = [_from_held(held, tf, tf + 2.0, frame, shift_n=25.0) for tf in (100.0, 150.0, 170.0)]
+    exact = [_from_held(held, tf, tf + 2.0, frame, step_s=step_s) for tf in (100.0, 150.0, 170.0)]
+    shifted = [_from_held(held, tf, tf + 2.0, frame, shift_n=25.0, step_s=step_s) for tf in (100.0, 150.0, 170.0)]
     _write(tmp_path / "exact.jsonl", exact)
     _write(tmp_path / "shift.jsonl", shifted)
     s0 = score(tmp_path / "exact.jsonl", d / "held.csv", d / "truth.csv", warmup_s=0.0)
     s1 = score(tmp_path / "shift.jsonl", d / "held.csv", d / "truth.csv", warmup_s=0.0)
     assert s0.n == s1.n == 3
-    assert s0.median("model", 120.0) < 0.05
-    assert s1.median("model", 120.0) == pytest.approx(25.0, abs=0.05)
+    # off the path's points the turning path is read on its chord: a few cm at 3.2 s steps
+    tol_m = 0.05 if step_s == 2.0 else 0.1
+    assert s0.median("model", 120.0) < tol_m
+    assert s1.median("model", 120.0) == pytest.approx(25.0, abs=tol_m)
     # the baselines are scored on the same instants: in a steady turn (rudder since 62 s)
     # dead reckoning misses the curve by hundreds of metres, the constant-turn arc far less
     assert s0.median("dr", 120.0) > 200.0

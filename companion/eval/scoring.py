@@ -107,16 +107,18 @@ def score(predictions: str | Path, held_csv: str | Path, truth_csv: str | Path,
         ok = True
         for name, q in cands.items():
             offs = np.array([pt[0] for pt in q.path])
+            lats, lons = [pt[1] for pt in q.path], [pt[2] for pt in q.path]
             for hz in HORIZONS_S:
-                j = int(np.argmin(np.abs(offs - hz)))
-                if abs(offs[j] - hz) > 1e-6:
+                # the path's point at offset hz: its track step follows the ship (L/U0), so
+                # 30/60/120 s need not be points of it (between two points: linear)
+                if not offs.size or hz > offs[-1] + 1e-6:
                     ok = False
                     continue
                 # held point at the same absolute time (start times may differ by < tol_s)
                 th = hz + (t - tf) if name == "model" else hz + (tr.t_s - tf)
                 lat_h = float(np.interp(th, hp[:, 0], hp[:, 1]))
                 lon_h = float(np.interp(th, hp[:, 0], hp[:, 2]))
-                n1, e1 = frame.to_ned(q.path[j][1], q.path[j][2])
+                n1, e1 = frame.to_ned(float(np.interp(hz, offs, lats)), float(np.interp(hz, offs, lons)))
                 n2, e2 = frame.to_ned(lat_h, lon_h)
                 sc.errors_m[(name, hz)].append(math.hypot(n1 - n2, e1 - e2))
         if ok:
