@@ -72,6 +72,7 @@ class Pipeline:
         self.predictor = Predictor(pcfg)
         self._model_said = ""        # the last model reason told as a status event
         self._structure_said = ""    # the last model structure told
+        self._surge_said = ""        # the last surge form told
         self.trust = TrustStage(cfg.corridor, pcfg, ship.length_m)   # corridor, advice, trials
         self.model = None
         self.last_state: ShipState | None = None
@@ -262,6 +263,13 @@ class Pipeline:
                 self._structure_said = self.model.kind
                 if not first or self.ident.structure_reason != "configured":
                     ev.append(StatusEvent(s.t_s, f"MODEL: {self.model.kind} ({self.ident.structure_reason})", False))
+            if self.model.surge_kind != self._surge_said:
+                # the surge form the shaft-speed data support: told when it changes
+                first = not self._surge_said
+                self._surge_said = self.model.surge_kind
+                if not first or self.ident.surge_reason != "configured":
+                    ev.append(StatusEvent(s.t_s, f"MODEL: surge {self.model.surge_kind} ({self.ident.surge_reason})",
+                                          False))
             said = "usable" if self.model.usable else "not usable"
             if said != self._model_said and (self.model.usable or self._model_said):
                 # told when usability changes (at most once per dwell, companion.ident.skill)

@@ -52,6 +52,16 @@ linearisation about straight running).
 Surge (eq. 2.6) may take ``surge_terms`` too: ``vv`` (v^2, the hull's X_vv, missing from 2.6)
 and ``un`` (u |n|: thrust falls with the advance ratio, K_T = a - b J).
 
+Constant-shaft surge (``surge = "constant_shaft"``): a ship without shaft-speed data still has
+a surge equation. With the shaft at a constant (unmeasured) speed eq. 2.6's thrust terms
+``g2 |n|n`` and ``u |n|`` are a constant and a multiple of u, taken up by the bias and the u
+column; the hull's terms (resistance, ``v r``, ``r^2``, ``delta^2``, ``v^2``) stay, so the speed
+lost in a turn (about half in a hard-over turn on a VLCC) and regained after it are predicted
+where a held surge would sail the turn and the pull-out at the present speed. With
+``surge = "nonlinear"`` (the default) the identifier runs this form while no valid shaft speed
+has come for ``structure_switch_LU`` (1 L/U0 before the first surge update) and moves back
+when one has come as long (``_select_surge``; the other form's estimator is kept for then).
+
 Usability (``IdentifiedModel.usable``, what the predictor trusts) is a latch with hysteresis
 on checks of the model against the recorded past (docs/design.md sec. 5 "Publication"), not on
 the eigenvalues: a forgetting estimator on a nonlinear ship never stops moving its eigenvalues
@@ -102,7 +112,15 @@ from companion.ident.linear import (
     prime_scale,
     sensor_biases,
 )
-from companion.ident.model import STRUCTURES, IdentifiedModel, OutputEstimate, Structure, _ro, step_coefs
+from companion.ident.model import (
+    STRUCTURES,
+    SURGE_KINDS,
+    IdentifiedModel,
+    OutputEstimate,
+    Structure,
+    _ro,
+    step_coefs,
+)
 from companion.ident.skill import (
     ConvergenceTracker,
     Hindcast,
@@ -113,7 +131,7 @@ from companion.ident.skill import (
     hindcast,
     skill,
 )
-from companion.ident.terms import LATERAL_TERMS, SURGE_EXTRA, surge_columns
+from companion.ident.terms import LATERAL_TERMS, SURGE_EXTRA, SURGE_THRUST, surge_columns
 from companion.ident.windows import IntegratedWindow
 
 # Identification figures in the ship's units (docs/design.md sec. 3b): the containership's
@@ -160,7 +178,7 @@ class IdentConfig:
     ``surge_lam`` from ``surge_forget_LU`` (1.6 L/U0, 0.995). A value set here wins."""
 
     model: str = "sway_roll_yaw"     # yaw | sway_yaw | sway_roll_yaw
-    surge: str = "nonlinear"         # constant | nonlinear (table 4.4 case 1 / 2)
+    surge: str = "nonlinear"         # constant | nonlinear (table 4.4 case 1 / 2) | constant_shaft
     length_m: float = 175.0          # prime-I length L (the lead may copy ship.length_m here)
     u0_mps: float = 7.0              # service speed U0 (eq. 4.13; reporting of F, G at U0)
     h_s: float = 0.2                 # estimator / model step
@@ -246,8 +264,8 @@ class IdentConfig:
         bad = [t for t in self.surge_terms if t not in SURGE_EXTRA]
         if bad:
             raise ValueError(f"identify.surge_terms: unknown {bad}; known: {list(SURGE_EXTRA)}")
-        if self.surge not in ("constant", "nonlinear"):
-            raise ValueError("identify.surge must be 'constant' or 'nonlinear'")
+        if self.surge not in SURGE_KINDS:
+            raise ValueError(f"identify.surge must be one of {list(SURGE_KINDS)}, got {self.surge!r}")
         if self.length_m <= 0 or self.u0_mps <= 0 or self.h_s <= 0:
             raise ValueError("identify.length_m, u0_mps and h_s must be positive")
         if not (self.forget_LU > 0 and self.surge_forget_LU > 0):
@@ -306,9 +324,17 @@ class IdentConfig:
         bias_on = {"v": self.bias_v, "p": self.bias_p, "r": self.bias_r}
         return Structure(kind=self.model, terms=Structure.usable_terms(self.model, self.lateral_terms),
                          bias=tuple(bias_on[o] for o in outputs), surge=self.surge,
-                         surge_terms=tuple(self.surge_terms) if self.surge == "nonlinear" else (),
+                         surge_terms=_surge_terms(self.surge, tuple(self.surge_terms)),
                          length_m=self.length_m, u0_mps=self.u0_mps, h_s=self.h_s,
                          n_ref_rpm=n_ref, roll_row=self.roll_row)
+
+
+def _surge_terms(surge: str, terms: tuple[str, ...]) -> tuple[str, ...]:
+    """The extra surge terms the surge form ``surge`` takes (none held, no shaft-speed ones
+    in the constant-shaft form)."""
+    if surge == "nonlinear":
+        return terms
+    return tuple(t for t in terms if t not in SURGE_THRUST) if surge == "constant_shaft" else ()
 
 
 def _n_ref_default(length_m: float, u0_mps: float) -> float:
@@ -438,7 +464,8 @@ class Identifier:
     warm start whose first judged skill check fails is dropped (``warm_start`` says why).
     """
 
-    def __init__(self, cfg: IdentConfig | None = None, vessel: str = "", richest: str = "") -> None:
+    def __init__(self, cfg: IdentConfig | None = None, vessel: str = "", richest: str = "",
+                 richest_surge: str = "") -> None:
         self.cfg = cfg = (cfg if cfg is not None else IdentConfig()).resolved()
         # n_ref from the first shaft speed seen unless configured (``_learn_n_ref``)
         self.n_ref_learned = cfg.n_ref_rpm is not None
@@ -449,6 +476,12 @@ class Identifier:
         # inputs (no roll sensor, no sway) the identifier runs the richest one they support
         self.richest = richest or cfg.model
         self.structure_reason = "configured" if cfg.model == self.richest else ""
+        # the surge form likewise: the configured one, or constant-shaft without shaft speed
+        self.richest_surge = richest_surge or cfg.surge
+        self.surge_reason = "configured" if cfg.surge == self.richest_surge else ""
+        self._surge_want = ""
+        self._surge_want_since = math.nan
+        self._surge_shelf: dict[str, MisoEstimator] = {}
         self._want = ""
         self._want_since = math.nan
         T = cfg.length_m / cfg.u0_mps
@@ -473,9 +506,10 @@ class Identifier:
         self._iphi = self.states.index("phi") if "phi" in self.states else -1
         self._iv = self.states.index("v") if "v" in self.states else -1
         self._shelf: dict[str, tuple[Structure, list[MisoEstimator]]] = {}   # rows of structures left
-        self.surge_names = st.surge_columns if cfg.surge == "nonlinear" else ()
+        self.surge_names = st.surge_columns if st.surge_regressed else ()
         self.surge_est = MisoEstimator(len(self.surge_names), cfg.surge_els()) \
-            if cfg.surge == "nonlinear" else None
+            if st.surge_regressed else None
+        self._surge_cons = tuple(self.surge_names.index(c) for c in ("f1", "f2") if c in self.surge_names)
         self._need = {"u_mps", "r_radps"}     # and a steering input (ShipState.steer)
         self.steering = ""                     # what the input column is: rudder | diff_thrust
         if "v" in self.states:
@@ -484,8 +518,9 @@ class Identifier:
             self._need |= {"p_radps", "phi_rad"}
         self._need_t = tuple(sorted(self._need))
         # surge inputs: missing ones skip the surge update only (a ship without shaft-speed data
-        # still identifies its steering)
-        self._need_surge = ("v_mps", "delta_sq_rad2", "n_abs_n_rpm2") if self.surge_est is not None else ()
+        # still identifies its steering, and its surge in the constant-shaft form)
+        self._need_surge = (("v_mps", "delta_sq_rad2") + (("n_abs_n_rpm2",) if st.surge_thrust else ())
+                            if self.surge_est is not None else ())
         self._prev: _Sample | None = None
         self._x = np.zeros(ns + 2 + nt)
         self._out_idx = [self.states.index(o) for o in self.outputs]
@@ -600,6 +635,60 @@ class Identifier:
         if state.t_s - self._want_since >= wait * cfg.length_m / cfg.u0_mps:
             self.restructure(kind, why)
 
+    def _select_surge(self, state: ShipState) -> None:
+        """The surge form the shaft-speed data support (module docstring "Constant-shaft
+        surge"): with a configured ``nonlinear`` surge, ``constant_shaft`` once no valid shaft
+        speed has come for ``structure_switch_LU`` (1 L/U0 before the first surge update), and
+        back once one has come as long."""
+        if self.richest_surge != "nonlinear" or self.surge_est is None or not math.isfinite(state.t_s):
+            return
+        has_n = state.ok("n_abs_n_rpm2") and math.isfinite(state.n_abs_n_rpm2)
+        kind = "nonlinear" if has_n else "constant_shaft"
+        if kind == self.cfg.surge:
+            self._surge_want = ""
+            return
+        if kind != self._surge_want:
+            self._surge_want, self._surge_want_since = kind, state.t_s
+            return
+        cfg = self.cfg
+        wait = cfg.structure_switch_LU if self.surge_est.n_updates else min(1.0, cfg.structure_switch_LU)
+        if state.t_s - self._surge_want_since >= wait * cfg.length_m / cfg.u0_mps:
+            self._switch_surge(kind, "shaft speed measured" if has_n else "no shaft speed")
+
+    def _switch_surge(self, kind: str, why: str) -> None:
+        """Run the surge form ``kind`` from now on: its own estimator back if it ran before,
+        else a new one starting from the hull columns the two forms share (the thrust's
+        columns, the bias and the u column mean something else in the other form)."""
+        old_names, old = self.surge_names, self.surge_est
+        assert old is not None
+        self._surge_shelf[self.cfg.surge] = old
+        self.cfg = dataclasses.replace(self.cfg, surge=kind)
+        self.structure = self.cfg.structure()
+        self.surge_names = names = self.structure.surge_columns
+        est = self._surge_shelf.pop(kind, None)
+        if est is None:
+            est = MisoEstimator(len(names), self.cfg.surge_els())
+            common = [(j, old_names.index(c)) for j, c in enumerate(names)
+                      if c in old_names and c not in ("f1", "e0")]
+            if common and old.n_updates:
+                new, ko = zip(*common)
+                est.theta[list(new)] = old.theta[list(ko)]
+                est.P[np.ix_(new, new)] = old.P[np.ix_(ko, ko)]
+                est._good_theta[:] = est.theta
+        self.surge_est = est
+        self._surge_cons = tuple(names.index(c) for c in ("f1", "f2"))
+        self._need_surge = ("v_mps", "delta_sq_rad2") + (("n_abs_n_rpm2",) if self.structure.surge_thrust else ())
+        self._sw.clear()
+        # the buffered surge records were taken with the other form's inputs: not replayed
+        for i, rec in enumerate(self._buf):
+            if rec.surge is not None:
+                self._buf[i] = rec._replace(surge=None)
+        self._n_div_seen = sum(e.n_divergences for e in self.est) + est.n_divergences
+        self._surge_want = ""
+        self.surge_reason = why
+        self.n_restructures += 1
+        self._cache = None
+
     def _learn_n_ref(self, n_rpm: float) -> None:
         """The |n|n regressor's scale from the first shaft speed seen (``IdentConfig.n_ref_rpm``),
         before any surge regression has used it; fixed from then on (it is part of the model)."""
@@ -615,11 +704,14 @@ class Identifier:
         keep = {k: getattr(self, k) for k in ("n_states", "n_invalid", "n_gaps", "n_absurd", "n_numeric",
                                                "n_rejected", "n_restructures", "not_saveable",
                                                "warm_start", "t_s", "roll_excitation", "_latch",
-                                               "n_updates", "n_ref_learned", "_slow_bias")}
+                                               "n_updates", "n_ref_learned", "_slow_bias",
+                                               "richest_surge", "surge_reason", "_surge_want",
+                                               "_surge_want_since", "_surge_shelf")}
         old_structure, old_est = self.structure, self.est
         shelf = dict(self._shelf)
         shelf[old_structure.kind] = (old_structure, old_est)
-        fresh = type(self)(dataclasses.replace(self.cfg, model=kind), self.vessel, self.richest)
+        fresh = type(self)(dataclasses.replace(self.cfg, model=kind), self.vessel, self.richest,
+                           self.richest_surge)
         fresh.surge_est = self.surge_est      # the surge equation does not depend on the lateral structure
         self.__dict__.update(fresh.__dict__)
         self.__dict__.update(keep)
@@ -659,6 +751,7 @@ class Identifier:
     def _update(self, state: ShipState) -> bool:
         self.n_states += 1
         self._select_structure(state)
+        self._select_surge(state)
         cfg = self.cfg
         vals = [getattr(state, n) for n in self._need_t]
         steering, d = state.steering, state.steer
@@ -706,11 +799,12 @@ class Identifier:
             t_now = tuple(f(*a) for f in self._term_fns)
         else:
             t_now = ()
-        sv = (state.v_mps, state.delta_sq_rad2, state.n_abs_n_rpm2) if self._need_surge else ()
+        sv = tuple(getattr(state, n) for n in self._need_surge)
         surge_ok = bool(sv) and state.ok(*self._need_surge) and all(map(math.isfinite, sv))
         nan = math.nan
+        n_ok = surge_ok and len(sv) == 3    # the constant-shaft form has no shaft-speed input
         cur = _Sample(state.t_s, U, x_now, d, u, sv[0] if surge_ok else nan, r,
-                      sv[1] if surge_ok else nan, sv[2] if surge_ok else nan, t_now)
+                      sv[1] if surge_ok else nan, sv[2] if n_ok else nan, t_now)
         prev = self._prev
         self._prev = cur
         self.t_s = state.t_s
@@ -743,17 +837,20 @@ class Identifier:
             if self._slow_bias is not None and self.est[0].n_updates > self._bias_from:
                 self._add_slow_bias()
         srec = None
-        if surge_ok and math.isfinite(prev.v_mps):
+        st = self.structure
+        if surge_ok and math.isfinite(prev.v_mps) and (math.isfinite(prev.n_abs_n_rpm2) or not st.surge_thrust):
             s = np.array(surge_columns(prev.u_mps, prev.v_mps, prev.r_radps, prev.delta_sq_rad2,
                                        prev.n_abs_n_rpm2, cfg.u0_mps, L, cfg.n_ref_rpm,
-                                       cfg.surge_terms))
+                                       st.surge_terms, st.surge_thrust))
             ka = L / cfg.u0_mps ** 2
             if self._sw.m > 1:
                 sr, sy = self._sw.add(dt * s, dt, np.array([u - prev.u_mps]))
                 if sr is not None:
                     self.surge_est.update(sr, float(sy[0]) * ka)
+                    self._project_surge()
             else:
                 self.surge_est.update(s, (u - prev.u_mps) / dt * ka)
+                self._project_surge()
             srec = SurgeRecord(prev.v_mps, prev.r_radps, prev.delta_sq_rad2, prev.n_abs_n_rpm2,
                                dt, prev.u_mps, u)
         else:
@@ -818,6 +915,22 @@ class Identifier:
             den = float(a @ Pa)
             if excess > 0.0 and den > 0.0:
                 th -= Pa * (excess / den)
+
+    def _project_surge(self) -> None:
+        """The hull's resistance only ever takes speed away (``dissipative``): the surge's u and
+        |u|u coefficients are <= 0, projected in the metric of P as ``_project`` does (the
+        other columns take up what the bound removes). Without the bound a surge regression
+        about one operating point (the speed regained after a turn, no shaft-speed data to
+        anchor it) can find a positive slope: the containership's pull-out without RPM then
+        accelerated past 9 m/s (U0 = 7) in the prediction."""
+        if not self.cfg.dissipative:
+            return
+        est = self.surge_est
+        assert est is not None
+        th, P = est.theta, est.P
+        for j in self._surge_cons:
+            if th[j] > 0.0 and P[j, j] > 0.0:
+                th -= P[:, j] * (th[j] / P[j, j])
 
     def _add_slow_bias(self) -> None:
         ns, ip = len(self.states), self._iphi
@@ -1070,6 +1183,8 @@ class Identifier:
         if usable and not conv:
             head = "usable (adapting)"
         head = f"{cfg.model} ({self.structure_reason}), {head}" if self.structure_reason != "configured" else head
+        if cfg.surge != self.richest_surge:
+            head += f", surge {cfg.surge} ({self.surge_reason})"
         if self.steering == "diff_thrust":
             head += ", steering: differential thrust"
         status = f"{head} ({self.reason}); updates {self.n_updates}, invalid {self.n_invalid}" \

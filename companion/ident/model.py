@@ -11,7 +11,8 @@ Structures (``STRUCTURES``), prime-I states ``x' = (v/U, pL/U, rL/U, phi)``:
   operator, docs/design.md sec. 3) is ``x'_o += tau (A'_o x' + B'_o delta + e0'_o + N'_o t(x')
   [+ C_o eps on the first step])`` with ``tau = h U / L``.
 - Surge (table 4.4): ``constant`` or ``nonlinear`` (eq. 2.6 on the scaled columns of
-  companion.ident.terms): ``u += h acc U0^2 / L``.
+  companion.ident.terms): ``u += h acc U0^2 / L``; ``constant_shaft`` is eq. 2.6 without the
+  shaft-speed columns (a ship without RPM data: the constant thrust is in the bias column).
 
 ``lateral_step`` and ``surge_step`` below are plain arithmetic on Python floats or numpy arrays
 (``StepCoefs`` holds per-output coefficients as floats for one model, as arrays of shape (N,)
@@ -34,7 +35,7 @@ import numpy as np
 from companion.ident.terms import (
     LATERAL_TERM_EXPR,
     SURGE_COLUMN_EXPR,
-    SURGE_EXTRA_SCALE,
+    SURGE_SCALE,
     TERM_STATES,
     sgnsqrt,
     surge_names,
@@ -46,6 +47,9 @@ STRUCTURES = {
     "sway_yaw": (("v", "r"), ("v", "r")),
     "sway_roll_yaw": (("v", "p", "r"), ("v", "p", "r", "phi")),
 }
+# surge forms: u held (table 4.4 case 1); eq. 2.6 with the shaft speed (case 2); eq. 2.6 with
+# the shaft held at an unmeasured constant speed (no RPM data: its thrust in the bias column)
+SURGE_KINDS = ("constant", "nonlinear", "constant_shaft")
 
 
 @dataclass(frozen=True)
@@ -57,7 +61,7 @@ class Structure:
     kind: str
     terms: tuple[str, ...]
     bias: tuple[bool, ...]          # per output: the regressor has a bias column
-    surge: str                      # constant | nonlinear
+    surge: str                      # SURGE_KINDS: constant | nonlinear | constant_shaft
     surge_terms: tuple[str, ...]
     length_m: float
     u0_mps: float
@@ -78,8 +82,18 @@ class Structure:
         return self.states + ("delta",) + self.terms + (("1",) if self.bias[i] else ())
 
     @property
+    def surge_regressed(self) -> bool:
+        """The surge is an identified equation (not held)."""
+        return self.surge != "constant"
+
+    @property
+    def surge_thrust(self) -> bool:
+        """The surge equation has the shaft-speed input n|n|."""
+        return self.surge == "nonlinear"
+
+    @property
     def surge_columns(self) -> tuple[str, ...]:
-        return surge_names(self.surge_terms)
+        return surge_names(self.surge_terms, self.surge_thrust)
 
     @staticmethod
     def usable_terms(kind: str, terms: tuple[str, ...]) -> tuple[str, ...]:
@@ -126,7 +140,7 @@ def _compile(s: Structure, array: bool):
     for x, name in (("abs(v)", "av"), ("abs(r)", "ar"), ("abs(f)", "af")):
         if sum(t.count(x) for t in terms) > 1:
             terms = [f"{name} = {x}"] + [t.replace(x, name) for t in terms]
-    sn = surge_names(s.surge_terms)
+    sn = s.surge_columns
     acc = " + ".join([f"s{j} * {SURGE_COLUMN_EXPR[n]}" for j, n in enumerate(sn[:-1])]
                      + [f"s{len(sn) - 1}"])
     # constant products computed once (the same doubles), sgnsqrt inlined on floats
@@ -185,7 +199,7 @@ def make(c, ce, sa, sce):
     ns = {"h": s.h_s, "L": s.length_m, "U0": s.u0_mps, "u0sq": s.u0_mps ** 2,
           "U0U0": s.u0_mps * s.u0_mps, "U0nref": s.u0_mps * s.n_ref_rpm, "nref2": s.n_ref_rpm * s.n_ref_rpm,
           "_copysign": math.copysign, "_sqrt": math.sqrt,
-          "n_ref": s.n_ref_rpm, "has_surge": s.surge == "nonlinear",
+          "n_ref": s.n_ref_rpm, "has_surge": s.surge_regressed,
           "_max": np.maximum, "abs": np.abs if array else abs,
           "sgnsqrt": (lambda x: np.sign(x) * np.sqrt(np.abs(x))) if array else sgnsqrt}
     exec(compile(src, f"<model step {s.kind}>", "exec"), ns)  # noqa: S102 (generated above)
@@ -231,10 +245,10 @@ def step_coefs(s: Structure, thetas, eps, surge_theta=None, surge_eps=None) -> S
         c += t[ns + 1: ns + 1 + nt]
         C = th[..., nb:]
         ce.append(scalar(C @ np.asarray(eps[i], dtype=float)) if C.shape[-1] else 0.0)
-    nsurge = len(surge_names(s.surge_terms))
+    nsurge = len(s.surge_columns)
     sa: tuple = (0.0,) * nsurge
     sce: object = 0.0
-    if s.surge == "nonlinear" and st is not None:
+    if s.surge_regressed and st is not None:
         sa = tuple(cols(st)[:nsurge])
         sC = st[..., nsurge:]
         if sC.shape[-1] and surge_eps is not None:
@@ -351,8 +365,10 @@ class IdentifiedModel:
 
     @property
     def needs_thrust(self) -> bool:
-        """The surge step uses the thrust input n|n| (without it the predictor holds u)."""
-        return self.surge_kind == "nonlinear"
+        """The surge step uses the thrust input n|n| (without it the predictor holds u; the
+        constant-shaft surge does not use it)."""
+        assert self.structure is not None
+        return self.structure.surge_thrust
 
     def lateral_step(self, v: float, p: float, r: float, phi: float, delta_R_rad: float,
                      U_mps: float, first: bool, U1_mps: float | None = None) -> tuple[float, float, float]:
@@ -406,13 +422,12 @@ class IdentifiedModel:
                 out[f"n_{o}_{t}"] = float(tau0 * self.N_p[i, j])
             for k in range(self.C.shape[1]):
                 out[f"c_{o}_{k + 1}"] = float(self.C[i, k])
-        if self.surge_kind == "nonlinear":
+        assert self.structure is not None
+        if self.structure.surge_regressed:
             L, U0, h, nr = self.length_m, self.u0_mps, self.h_s, self.n_ref_rpm
-            a = self.surge_a
             k = h * U0 * U0 / L                     # du per step per unit scaled acceleration
-            scale = (1.0 / U0, 1.0 / U0 ** 2, L / U0 ** 2, L * L / U0 ** 2, 1.0, 1.0 / nr ** 2) \
-                + tuple(SURGE_EXTRA_SCALE[t](U0, nr) for t in self.surge_terms) + (1.0,)
-            for name, ai, si in zip(surge_names(self.surge_terms), a, scale):
+            for name, ai in zip(self.structure.surge_columns, self.surge_a):
+                si = SURGE_SCALE[name](U0, L, nr)
                 out[f"surge_{name}"] = float(k * ai * si + (1.0 if name == "f1" else 0.0))
             for kk in range(self.surge_C.shape[0]):
                 out[f"surge_c_{kk + 1}"] = float(self.surge_C[kk])
@@ -435,7 +450,7 @@ class IdentifiedModel:
         for k, v in self.conds.items():
             row[f"cond_{k}"] = float(v)
         # fixed columns (the params CSV takes its header from the first row)
-        for k in list(self.outputs) + (["u"] if self.surge_kind == "nonlinear" else []) + ["all"]:
+        for k in list(self.outputs) + (["u"] if self.surge_kind != "constant" else []) + ["all"]:
             row[f"skill_{k}"] = float(self.skill.get(k, math.nan))
         return row
 

@@ -82,11 +82,21 @@ def identifier_from_dict(cls, d: dict, cfg: IdentConfig | None, vessel: str) -> 
     ident = cls(cfg, vessel=vessel)
     # a model saved while the sensors supported a poorer structure (no roll sensor) warm-starts
     # that structure; the identifier moves up when the sensors allow
+    # (and a constant-shaft surge saved without shaft-speed data, the same; it moves back to
+    # the thrust form when a shaft speed comes)
     stored = st.get("kind") if isinstance(st, dict) else None
+    stored_surge = st.get("surge") if isinstance(st, dict) else None
     order = list(STRUCTURES)
-    if stored in order and stored != cfg.model and order.index(stored) < order.index(cfg.model):
-        ident = cls(dataclasses.replace(cfg, model=stored), vessel=vessel, richest=cfg.model)
-        ident.structure_reason = "as saved"
+    down = stored in order and stored != cfg.model and order.index(stored) < order.index(cfg.model)
+    down_surge = stored_surge == "constant_shaft" and cfg.surge == "nonlinear"
+    if down or down_surge:
+        ident = cls(dataclasses.replace(cfg, model=stored if down else cfg.model,
+                                        surge=stored_surge if down_surge else cfg.surge),
+                    vessel=vessel, richest=cfg.model, richest_surge=cfg.surge)
+        if down:
+            ident.structure_reason = "as saved"
+        if down_surge:
+            ident.surge_reason = "as saved"
     why = mismatch(d, ident, vessel)
     if why:
         ident.warm_start = f"refused: {why}"

@@ -85,7 +85,7 @@ def skill(k: StepCoefs, buf, roll_row: str) -> tuple[dict[str, float], float, fl
             e = x0[j] - rec.x_now[j]
             pers[i] += e * e
     names = list(outputs)
-    if s.surge == "nonlinear" and all(rec.surge is not None for rec in buf):
+    if s.surge_regressed and all(rec.surge is not None for rec in buf):
         L, U0 = s.length_m, s.u0_mps
         g = U0 * U0 / L
         u = u0 = buf[0].surge.u0_mps
@@ -139,7 +139,7 @@ def hindcast(k: StepCoefs, buf, roll_row: str) -> Hindcast:
     L, U0 = s.length_m, s.u0_mps
     U0sq = U0 * U0
     g = U0sq / L
-    surge = s.surge == "nonlinear" and all(rec.surge is not None for rec in buf)
+    surge = s.surge_regressed and all(rec.surge is not None for rec in buf)
     first = buf[0]
     x = list(first.x_prev)
     x0 = list(x)

@@ -14,7 +14,11 @@ second-order modulus terms, and ``phi_U2``, the roll restoring moment's speed de
 Surge (eq. 2.6) is dimensional with internally scaled columns (each ~O(1), so P0 = 5000 I
 suits every one): ``[u, |u|u, v r, r^2, delta^2, |n|n, extra..., 1]``; ``extra`` ``vv`` is the
 hull's X_vv (missing from eq. 2.6), ``un`` = u |n| (thrust falls with the advance ratio,
-K_T = a - b J).
+K_T = a - b J). The constant-shaft form (``thrust=False``, a ship without shaft-speed data)
+leaves out the columns with the shaft speed (``|n|n``, ``un``): with n constant its thrust is
+a constant, taken up by the bias column, and ``u |n|`` is a multiple of ``u``; the hull's terms
+(resistance, v r, r^2, delta^2, v^2) stay, so the speed lost in a turn and regained after it
+are still predicted.
 """
 
 from __future__ import annotations
@@ -53,11 +57,14 @@ assert set(TERM_STATES) == set(LATERAL_TERMS)
 
 SURGE_BASE = ("f1", "f2", "f3", "f4", "g1", "g2")     # eq. 2.6; the bias column "e0" is last
 SURGE_EXTRA = ("vv", "un")
+SURGE_THRUST = frozenset(("g2", "un"))                # the columns with the shaft speed n
 
 
-def surge_names(extra: tuple[str, ...]) -> tuple[str, ...]:
-    """Names of the surge columns for the extra terms ``extra``."""
-    return SURGE_BASE + tuple(extra) + ("e0",)
+def surge_names(extra: tuple[str, ...], thrust: bool = True) -> tuple[str, ...]:
+    """Names of the surge columns for the extra terms ``extra``; without ``thrust`` (the
+    constant-shaft form) the shaft-speed columns are left out."""
+    names = SURGE_BASE + tuple(extra) + ("e0",)
+    return names if thrust else tuple(n for n in names if n not in SURGE_THRUST)
 
 
 # The scaled surge columns as expressions in u, v, r, dsq (sum delta^2), nn (sum n|n|) and the
@@ -81,17 +88,22 @@ def sgnsqrt(x: float) -> float:
 
 
 @cache
-def _columns_fn(extra: tuple[str, ...]):
-    body = ", ".join(SURGE_COLUMN_EXPR[n] for n in SURGE_BASE + extra)
+def _columns_fn(names: tuple[str, ...]):
+    body = ", ".join(SURGE_COLUMN_EXPR[n] for n in names[:-1])
     return eval(f"lambda u, v, r, dsq, nn, U0, L, n_ref: [{body}, 1.0]",  # noqa: S307
                 {"abs": abs, "sgnsqrt": sgnsqrt})
 
 
 def surge_columns(u, v, r, dsq, nn, U0: float, L: float, n_ref: float,
-                  extra: tuple[str, ...] = ()) -> list:
-    """The scaled eq. 2.6 regressor ``[u, |u|u, v r, r^2, delta^2, |n|n, extra..., 1]``."""
-    return _columns_fn(tuple(extra))(u, v, r, dsq, nn, U0, L, n_ref)
+                  extra: tuple[str, ...] = (), thrust: bool = True) -> list:
+    """The scaled eq. 2.6 regressor ``[u, |u|u, v r, r^2, delta^2, |n|n, extra..., 1]``
+    (``surge_names``; ``nn`` is not used without ``thrust``)."""
+    return _columns_fn(surge_names(tuple(extra), thrust))(u, v, r, dsq, nn, U0, L, n_ref)
 
 
-# per unit of the scaled extra column, the dimensional regressor's scale (discrete_params)
-SURGE_EXTRA_SCALE = {"vv": lambda U0, nr: 1.0 / U0 ** 2, "un": lambda U0, nr: 1.0 / (U0 * nr)}
+# per unit of each scaled column, the dimensional regressor's scale (discrete_params)
+SURGE_SCALE = {"f1": lambda U0, L, nr: 1.0 / U0, "f2": lambda U0, L, nr: 1.0 / U0 ** 2,
+               "f3": lambda U0, L, nr: L / U0 ** 2, "f4": lambda U0, L, nr: L * L / U0 ** 2,
+               "g1": lambda U0, L, nr: 1.0, "g2": lambda U0, L, nr: 1.0 / nr ** 2,
+               "vv": lambda U0, L, nr: 1.0 / U0 ** 2, "un": lambda U0, L, nr: 1.0 / (U0 * nr),
+               "e0": lambda U0, L, nr: 1.0}

@@ -36,7 +36,9 @@ present state with the present orders held:
 - the published roll is the true roll: the model runs in the roll sensor's frame (its bias
   terms absorb a sensor offset), so the identified roll bias (sec. V.E.2) is removed from the
   track and the max-roll figures (``correct_roll_bias``; bench "biases": 2.0 -> 0.5 deg);
-- without a valid thrust input n|n| the surge is held (eq. 2.6 without it would stop the ship).
+- without a valid thrust input n|n| the surge of a model with one is held (eq. 2.6 without it
+  would stop the ship); the constant-shaft surge (no RPM data, companion.ident.identify) has
+  none and runs.
 
 Baselines, selectable and used as the fall-back while the model is not usable (docs/design.md sec. 7b):
 ``dr`` (dead reckoning on the instantaneous ground velocity vector, what chart plotters draw) and
