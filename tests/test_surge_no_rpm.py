@@ -92,3 +92,24 @@ def test_surge_form_follows_the_shaft_speed_data():
     m = ident.snapshot()
     assert m.surge_kind == "nonlinear" and m.needs_thrust and "surge" not in m.status.split(";")[0]
     assert "constant_shaft" in ident._surge_shelf
+
+
+def test_constant_shaft_surge_warm_starts_as_saved():
+    """A model saved without shaft-speed data warm-starts its constant-shaft surge (not refused
+    as another structure), and says so."""
+    sim = Simulator(SimConfig(ship="containership", seed=0), None)
+    spec, T = sim.ship, sim.ship.time_s
+    sim = Simulator(SimConfig(ship="containership", seed=0), get_scenario("zigzag10", T))
+    cfg = IdentConfig(length_m=spec.length_m, u0_mps=spec.u0_mps)
+    ident = Identifier(cfg, vessel="v")
+    every = max(1, int(round(ident.cfg.h_s / sim.h)))
+    for k in range(int(round(3.0 * T / sim.h))):
+        tr = sim.step()
+        if k % every == 0:
+            ident.update(_no_rpm(to_ship_state(tr)))
+    assert ident.snapshot().surge_kind == "constant_shaft"
+    warm = Identifier.from_dict(ident.to_dict(), cfg, vessel="v")
+    assert warm.warm_start.startswith("accepted"), warm.warm_start
+    m = warm.snapshot()
+    assert m.surge_kind == "constant_shaft" and "surge constant_shaft (as saved)" in m.status
+    assert (warm.surge_est.theta == ident.surge_est.theta).all()
