@@ -227,3 +227,49 @@ def test_a_new_orders_response_is_uncertain_and_the_held_orders_are_not():
     gap = math.hypot(run.north_m[1, 0, -1] - run.north_m[0, 0, -1], run.east_m[1, 0, -1] - run.east_m[0, 0, -1])
     assert math.hypot(sp.extra_along_m[1, -1], sp.extra_cross_m[1, -1]) == pytest.approx(
         cor.cfg.order_rel * gap, rel=1e-6)
+
+
+def test_calibration_takes_the_held_order_hindcast_points_once_there_are_enough():
+    """Points whose orders were held (errors of 1x the raw spread) and points after new orders
+    (5x: the model's response to them, which a held-order corridor does not claim): the
+    factor is the held ones' (the 95 % ellipse of a 2-D Gaussian at f = 1); with fewer than
+    calib_min held points every point counts (nothing was held long enough to say)."""
+    cfg = CorridorConfig()
+    rng = np.random.default_rng(5)
+
+    def fill(cal, n_held, n_new):
+        for held, n, s in ((True, n_held, 1.0), (False, n_new, 5.0)):
+            for _ in range(n):
+                a, c = rng.standard_normal(2) * s
+                cal.add(np.array([115.0]), a, c, 1.0, 1.0, 0.0, held)
+    cal = Calibrator(cfg, 120.0)
+    fill(cal, cfg.calib_window // 2, cfg.calib_window // 2)
+    assert cal.factors()[-1] == pytest.approx(1.0, rel=0.25)
+    cal = Calibrator(cfg, 120.0)
+    fill(cal, cfg.calib_min - 1, cfg.calib_window - cfg.calib_min)
+    assert cal.factors()[-1] > 3.0
+
+
+def test_held_departure_takes_the_currents_change_out():
+    """A hindcast that sailed the held orders departs from the published held-order path only by
+    the current's change between the two (exactly (c_now - c_then) t): departure 0; a turn
+    away from the held straight path departs by its distance."""
+    import dataclasses
+
+    from companion.filter.current import NO_CURRENT
+    from companion.predict.corridor import Corridor, EnsembleRun, HeldPath, _Pub
+    from companion.predict.predictor import PredictConfig
+    t = np.linspace(0.0, 120.0, 61)
+    U, c_then, c_now = 7.0, (0.1, 0.0), (0.3, -0.2)
+    held = HeldPath(t, (U + c_then[0]) * t, c_then[1] * t, *c_then)
+    pub = _Pub(0.0, None, None, None, held)
+    now = dataclasses.replace(NO_CURRENT, vn_mps=c_now[0], ve_mps=c_now[1], valid=True)
+
+    def run(n, e):
+        return EnsembleRun(t, n[None, None], e[None, None], 0 * t[None, None], 0 * t[None, None],
+                           np.full((1, 1, len(t)), U + c_now[0]), np.full((1, 1, len(t)), c_now[1]))
+    assert np.max(Corridor.held_departure(pub, now, t, run((U + c_now[0]) * t, c_now[1] * t))) < 1e-9
+    away = Corridor.held_departure(pub, now, t, run((U + c_now[0]) * t, c_now[1] * t + 0.01 * t ** 2))
+    assert away[-1] == pytest.approx(0.01 * 120.0 ** 2)
+    assert np.all(np.isinf(Corridor.held_departure(_Pub(0.0, None, None, None), now, t, run(t, t))))
+    assert Corridor(CorridorConfig(), PredictConfig()).cfg.calib_held_gate == 2.0

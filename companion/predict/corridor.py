@@ -37,7 +37,11 @@ pre-filtered track from it are recorded per offset bucket (``calib_buckets`` of 
 one point per hindcast and bucket (its nodes there are not independent), with the raw spreads.
 Per point the factor that puts it on the ellipse of probability p (the current's spread is not
 scaled); the bucket's factor is the p-quantile of these, so that p of recent points fall
-inside. A diverged hindcast is a miss. A bucket with too few hindcasts takes the larger of
+inside. A diverged hindcast is a miss. The held-order corridor is judged by the points that
+are held-order samples, where there are ``calib_min`` of them: those whose nominal path the
+orders given since the publication kept within ``calib_held_gate`` model sigmas of the
+held-order path published then (``held_departure``); the others also hold the model's response
+to new orders. A bucket with too few hindcasts takes the larger of
 ``young_inflation`` and the nearest shorter bucket's factor: a young model draws a wide
 corridor, not a wrong narrow one. The current estimate's change over each hindcast's horizon
 is the forward corridor's current spread (``Corridor.current_std``). The max-roll interval is
@@ -85,6 +89,8 @@ class CorridorConfig:
     calib_buckets: int = 12         # ... its offsets grouped in this many buckets (10 s wide)
     calib_window: int = 120         # last N hindcasts per bucket (5 min)
     calib_min: int = 24             # fewer: the bucket is young (1 min of hindcasts)
+    calib_held_gate: float = 2.0    # a hindcast point is a held-order sample if the orders given since its
+                                    # publication moved the path by at most this many model sigmas
     young_inflation: float = 1.5    # factor of a young bucket (at least)
     inflation_min: float = 0.25
     inflation_max: float = 50.0
@@ -105,6 +111,8 @@ class CorridorConfig:
             raise ValueError("corridor.turn_rel must be in [0, 1] (a relative error of the turn), e.g. 0.02")
         if not (0 < self.calib_every_H <= 1 and self.calib_buckets >= 1):
             raise ValueError("corridor: 0 < calib_every_H <= 1 (a share of the horizon), calib_buckets >= 1")
+        if not self.calib_held_gate > 0:
+            raise ValueError("corridor.calib_held_gate must be > 0 (model sigmas; inf = every hindcast point), e.g. 2")
         if not 1.0 <= self.young_inflation <= self.inflation_max or self.inflation_min <= 0:
             raise ValueError("corridor: 0 < inflation_min, 1 <= young_inflation <= inflation_max")
 
@@ -623,7 +631,8 @@ class Calibrator:
         self.cfg = cfg
         self.nb = cfg.calib_buckets
         self.bucket_s = float(horizon_s) / self.nb
-        # per bucket: rows (a^2, c^2, A^2, X^2, C^2) = errors and raw spreads along, across, current
+        # per bucket: rows (a^2, c^2, A^2, X^2, C^2, held) = errors and raw spreads along, across,
+        # current; held = 1 for a held-order sample (``Corridor.held_departure``)
         self.pts: list[deque] = [deque(maxlen=cfg.calib_window) for _ in range(self.nb)]
         self.roll: deque = deque(maxlen=cfg.calib_window)
         self.n_scored = 0
@@ -632,15 +641,18 @@ class Calibrator:
         self._factors: dict[float, np.ndarray] = {}
 
     def add(self, t_off: np.ndarray, along_err_m: np.ndarray, cross_err_m: np.ndarray,
-            along_std_m: np.ndarray, cross_std_m: np.ndarray, current_std_m: np.ndarray | float = 0.0) -> None:
+            along_std_m: np.ndarray, cross_std_m: np.ndarray, current_std_m: np.ndarray | float = 0.0,
+            held: np.ndarray | bool = True) -> None:
         """One hindcast at its offsets: one point per bucket (its last offset there, the one
         nearest where ``factor_at`` puts the bucket's factor), so a bucket's window counts
         hindcasts, not their correlated nodes. A point the nominal member never reached (a
-        diverged hindcast: non-finite error) counts as a miss at any factor."""
+        diverged hindcast: non-finite error) counts as a miss at any factor. ``held``: per
+        offset, whether the point is a sample of the held-order error (``factors``)."""
         t_off = np.asarray(t_off, float)
         with np.errstate(all="ignore"):   # a diverged hindcast: squares overflow to inf
-            sq = np.square(np.broadcast_arrays(along_err_m, cross_err_m, along_std_m, cross_std_m,
-                                               current_std_m, t_off)[:5]).astype(float)
+            b = np.broadcast_arrays(along_err_m, cross_err_m, along_std_m, cross_std_m, current_std_m,
+                                    np.asarray(held, float), t_off)
+            sq = np.vstack([np.square(np.array(b[:5], float)), np.array(b[5:6], float)])
         last: dict[int, int] = {}
         for i, t in enumerate(t_off):
             if t > 0:
@@ -679,8 +691,10 @@ class Calibrator:
 
     def factors(self, probability: float | None = None) -> np.ndarray:
         """Inflation per bucket for ``probability`` (default the configured one): the factor
-        that puts that share of the recent hindcast points inside the ellipse; a young
-        bucket takes the larger of ``young_inflation`` and the shorter bucket's factor."""
+        that puts that share of the recent held-order hindcast points inside the ellipse (all
+        recent points while fewer than ``calib_min`` of them are held-order ones: no order
+        was held long enough to say); a young bucket takes the larger of ``young_inflation``
+        and the shorter bucket's factor."""
         c = self.cfg
         p = c.probability if probability is None else probability
         done = self._factors.get(p)
@@ -692,7 +706,11 @@ class Calibrator:
         big = (10.0 * c.inflation_max) ** 2         # a miss: beyond any allowed factor
         for b, q in enumerate(self.pts):
             if len(q) >= c.calib_min:
-                g = np.minimum(self.needed_factor2(np.array(q), chi2), big)
+                pts = np.array(q)
+                held = pts[:, 5] > 0.5
+                if np.count_nonzero(held) >= c.calib_min:
+                    pts = pts[held]
+                g = np.minimum(self.needed_factor2(pts, chi2), big)
                 f = math.sqrt(float(np.quantile(g, p)))
                 f = min(max(f, c.inflation_min), c.inflation_max)
             else:
@@ -738,6 +756,18 @@ class CorridorResult:
 
 
 @dataclass(frozen=True)
+class HeldPath:
+    """A publication's nominal held-order path (offsets from its position, m, at its ensemble
+    nodes ``t_s``) and the current it was drawn with (m/s; 0 without a valid estimate)."""
+
+    t_s: np.ndarray
+    north_m: np.ndarray
+    east_m: np.ndarray
+    current_n_mps: float
+    current_e_mps: float
+
+
+@dataclass(frozen=True)
 class _Pub:
     """What a hindcast needs of a past publication."""
 
@@ -745,6 +775,7 @@ class _Pub:
     state: object
     params: EnsembleParams
     current: object
+    held: HeldPath | None = None
 
 
 class Corridor:
@@ -911,14 +942,17 @@ class Corridor:
         res = self.run(state, model, ident, current, [OrderSchedule.held()], rudder_rate_radps, spread_only=True)
         if res is None:
             return pred
-        self._pubs.append(_Pub(state.t_s, state, self._ep, current))
+        sp, _ = res
+        cur_ok = current is not None and current.valid
+        held = HeldPath(sp.t_s, sp.nominal.north_m[0, 0], sp.nominal.east_m[0, 0],
+                        current.vn_mps if cur_ok else 0.0, current.ve_mps if cur_ok else 0.0)
+        self._pubs.append(_Pub(state.t_s, state, self._ep, current, held))
         self._current = current
         while self._pubs and self._pubs[0].t_s < state.t_s - self.pcfg.horizon_s - 2 * self.every_s:
             self._pubs.popleft()
         if state.t_s >= self._next_hind:
             self._next_hind = state.t_s + self.every_s
             self.hindcast(state.t_s)
-        sp, _ = res
         t_off = np.array([q[0] for q in pred.path])
         self.last = self.calibrate(sp, 0, t_off, (pred.max_roll_port_deg, pred.max_roll_stbd_deg), pred.roll_deg)
         apply(pred, self.last)
@@ -974,6 +1008,9 @@ class Corridor:
         run = integrate(pub.params, self.start(st0, cur_now, pub.params.n_members), inp, nodes,
                         self.pcfg.roll_kinematics, self._scheme(pub.params, nodes))
         sp = spread(run, 0.0, self.cfg.turn_rel)
+        own = spread(run, 0.0)                   # the ensemble's own spread: the held-order gate's yardstick
+        held = self.held_departure(pub, cur_now, nodes, sp.nominal) \
+            <= self.cfg.calib_held_gate * np.hypot(own.along_std_m[0], own.cross_std_m[0])
         n_true = col("north_m") - st0.north_m
         e_true = col("east_m") - st0.east_m
         dn = n_true - sp.nominal.north_m[0, 0]
@@ -983,7 +1020,7 @@ class Corridor:
         with np.errstate(all="ignore"):  # a diverged hindcast gives inf/nan: a miss (Calibrator.add)
             a = (dn * vn + de * ve) / spd
             c = (-dn * ve + de * vn) / spd
-        self.calib.add(nodes, a, c, sp.along_std_m[0], sp.cross_std_m[0], cur_std)
+        self.calib.add(nodes, a, c, sp.along_std_m[0], sp.cross_std_m[0], cur_std, held)
         phi = np.degrees(col("phi_rad"))
         if np.all(np.isfinite(phi)) and not sp.roll_diverged[0] and span >= 0.9 * H:
             # max roll is judged on whole horizons only: a short window says little of it
@@ -995,6 +1032,27 @@ class Corridor:
                 self.calib.add_roll((true_max - nom_max) / self.roll_sigma(float(sd), nom_max - start))
         self.n_hindcasts += 1
         return True
+
+    @staticmethod
+    def held_departure(pub: _Pub, current, nodes: np.ndarray, nominal: EnsembleRun) -> np.ndarray:
+        """|hindcast nominal path - the held-order path published then| (m, at ``nodes``), the
+        current's change between the two taken out (its displacement (c_now - c_then) t): how
+        far the orders the ship was given since ``pub`` took it from the held orders the
+        corridor is drawn for. A point with a small departure is a sample of the held-order
+        error (``Calibrator.factors``); the others also hold the model's response to the new
+        orders, which a held-order corridor does not claim (trials take it as ``order_rel``).
+        +inf (not a held-order sample) without a held path."""
+        hp = pub.held
+        if hp is None:
+            return np.full_like(nodes, np.inf)
+        ok = current is not None and current.valid
+        cn = current.vn_mps if ok else 0.0
+        ce = current.ve_mps if ok else 0.0
+        with np.errstate(all="ignore"):
+            dn = nominal.north_m[0, 0] - np.interp(nodes, hp.t_s, hp.north_m) - (cn - hp.current_n_mps) * nodes
+            de = nominal.east_m[0, 0] - np.interp(nodes, hp.t_s, hp.east_m) - (ce - hp.current_e_mps) * nodes
+            d = np.hypot(dn, de)
+        return np.where(np.isfinite(d), d, np.inf)
 
     def _scheme(self, ep: EnsembleParams, t_nodes: np.ndarray) -> str:
         """"ab2" where every member's linear lateral modes are well inside its stability
