@@ -114,10 +114,14 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
     cfg = companion_config(spec, sensors)
     pipe = Pipeline(cfg)
     # a whole number of estimator steps: the model's path ends on its step grid (the KVLCC2's
-    # 4.8 L/U0 = 192.63 s would end at 192.6 s, short of the scoring point)
+    # 4.8 L/U0 = 192.63 s would end at 192.6 s, short of the scoring point); the step is the
+    # pre-filter's final one (slowed to the sensors' rates within its first seconds of data)
+    def horizon_for(h_est):
+        horizon = math.ceil(HORIZON_UNITS * T / h_est - 1e-9) * h_est
+        return horizon, int(math.ceil(horizon / sim.h))
+
     h_est = pipe.prefilter.h_s
-    horizon = math.ceil(HORIZON_UNITS * T / h_est - 1e-9) * h_est
-    h_steps = int(math.ceil(horizon / sim.h))
+    horizon, h_steps = horizon_for(h_est)
     # the ship's envelope (L, U0) as the pipeline's own predictor has it
     bench_pred = Predictor(dataclasses.replace(cfg.predict, horizon_s=horizon, track_every_s=horizon / 48.0,
                                                length_m=spec.length_m, u0_mps=spec.u0_mps))
@@ -155,6 +159,11 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
                 t = p.t - EPOCH
                 if t < WARMUP_UNITS * T - 1e-9 or not p.valid or last_state is None:
                     continue
+                if pipe.prefilter.h_s != h_est:
+                    h_est = pipe.prefilter.h_s
+                    horizon, h_steps = horizon_for(h_est)
+                    bench_pred.cfg = dataclasses.replace(bench_pred.cfg, horizon_s=horizon,
+                                                         track_every_s=horizon / 48.0)
                 kf = int(round(t / sim.h))
                 fk = next((f for kk, f in forks if kk == kf), None)
                 if fk is None:
@@ -191,7 +200,8 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
             "L": spec.length_m, "T": T, "n_units": duration_units, "recs": recs, "missed_forks": bad,
             "model_failed": model_fail, "died": died, "max_roll_true": max_roll_true,
             "max_roll_pub": max_roll_pub, "model_status": getattr(pipe.model, "status", "none"),
-            "wall_s": time.perf_counter() - t_wall, "predictions": pipe.n_predictions}
+            "wall_s": time.perf_counter() - t_wall, "predictions": pipe.n_predictions,
+            "h_s": pipe.prefilter.h_s}
 
 
 def _med(rs, kind, i, sel=lambda r: True):

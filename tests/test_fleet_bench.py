@@ -25,8 +25,9 @@ def test_harness_straight_and_steady_turn():
     for row in (st, tu):
         assert not row["died"] and row["missed_forks"] == 0
         # one scored instant per publication from the 12 L/U0 warm-up to the end: 25 per L/U0
-        # (outputs.predict_rate_hz from [ship])
-        expect = (row["n_units"] - 12.0) * 25.0
+        # (outputs.predict_rate_hz from [ship]), at most one per estimator step (here slowed to
+        # the ship's 1 Hz log carried by the 1:50 model: 0.198 s, 17.9 per L/U0)
+        expect = (row["n_units"] - 12.0) * min(25.0, row["T"] / row["h_s"])
         assert abs(len(row["recs"]) - expect) <= 2
     L = st["L"]
     dr_straight, ctrv_turn, dr_turn = _med(st, "dr"), _med(tu, "ctrv"), _med(tu, "dr")

@@ -191,6 +191,7 @@ RANGES: dict[str, tuple[float, float] | object] = {
     "nmea_in.max_line_chars": (82, 4096), "nmea_in.rsa_scale": POSITIVE,
     "nmea_in.engine_to_shaft_ratio": POSITIVE, "mavlink_in.esc_rpm_divisor": POSITIVE,
     "prefilter.rate_hz": (0.5, 100.0), "prefilter.hold_back_s": (0.0, 10.0),
+    "prefilter.steps_per_reading": (0.0, 1000.0), "prefilter.rate_learn_s": (0.1, 30.0),
     "prefilter.gate_prob": (0.5, 1.0 - 1e-12), "prefilter.clock_jump_s": (1.0, 3600.0),
     "prefilter.gate_reset_s": (0.0, 3600.0), "prefilter.reinit_after_s": (0.1, 3600.0),
     "prefilter.origin_lat_deg": (-90.0, 90.0), "prefilter.origin_lon_deg": (-180.0, 180.0),

@@ -42,17 +42,9 @@ class Pipeline:
         self.nmea = NmeaParser(cfg.nmea_in)
         self.mavlink = MavlinkDecoder(cfg.mavlink_in)
         self.prefilter = PreFilter(cfg.prefilter, scale)
-        # the identifier's step is the estimator's (125 steps per L/U0 unless set)
-        ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
-                                        h_s=self.prefilter.h_s,
-                                        roll_noise_rad=cfg.prefilter.roll_std_rad)
-        self.ident = (Identifier.from_dict(ident_state, ident_cfg, vessel=ship.name) if ident_state
-                      else Identifier(ident_cfg, vessel=ship.name))
-        refused = self.ident.warm_start.startswith("refused")
-        self.warm_started = bool(ident_state) and not refused
-        # told with the first state (a model file for another ship or structure is not used)
-        self._notes: list[tuple[str, bool]] = [(f"MODEL: warm start {self.ident.warm_start}", True)] \
-            if refused else []
+        self._ident_state = ident_state
+        self._rate_known = False     # the pre-filter's step is final (learned or set)
+        self._make_ident(self.prefilter.h_s)
         # Sway through the water: from a transverse water-speed log (VBW) while one is valid,
         # else from the observer (thesis ch. VI), detected per state; doppler_log = false
         # ignores a log's transverse speed altogether.
@@ -96,6 +88,25 @@ class Pipeline:
         self._can_predict: bool | None = None  # unknown until the first state
         self.n_unsound = 0                      # predictions with non-finite / impossible numbers
         self.model_poisoned = False             # the identified model made one: never save it
+
+    def _make_ident(self, h_s: float) -> None:
+        """The identifier (warm-started from the model file, if any) at the estimator step
+        ``h_s``: 125 steps per L/U0 unless set, slowed to the sensors' rates once the
+        pre-filter has learned them (``PreFilter._learn_rate``, docs/design.md sec. 3b; the
+        few seconds identified before restart then). A model file saved at another step is
+        refused (its discrete model and forgetting are per step); what the warm start says is
+        told once the step is final."""
+        cfg, ship = self.cfg, self.cfg.ship
+        ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
+                                        h_s=h_s, roll_noise_rad=cfg.prefilter.roll_std_rad)
+        d = self._ident_state
+        self.ident = (Identifier.from_dict(d, ident_cfg, vessel=ship.name) if d
+                      else Identifier(ident_cfg, vessel=ship.name))
+        refused = self.ident.warm_start.startswith("refused")
+        self.warm_started = bool(d) and not refused
+        # told with the first state (a model file for another ship or structure is not used)
+        self._notes: list[tuple[str, bool]] = [(f"MODEL: warm start {self.ident.warm_start}", True)] \
+            if refused else []
 
     # ------------------------------------------------------------------ inputs
     def feed_nmea(self, line: str | bytes, t_rx_s: float, source: str = "nmea0",
@@ -197,7 +208,15 @@ class Pipeline:
     def process_state(self, s: ShipState) -> list[Event]:
         """One estimator-grid state through identification, current and prediction."""
         ev: list[Event] = [StateEvent(s.t_s, s)]
-        while self._notes:
+        if not self._rate_known and self.prefilter.sensor_rates is None:
+            # the pre-filter has chosen its step from the sensors' rates (once, after its first
+            # rate_learn_s of data): the identifier restarts on it if it changed
+            self._rate_known = True
+            if self.prefilter.h_s != self.ident.cfg.h_s:
+                self._make_ident(self.prefilter.h_s)
+            if self.prefilter.rate_note:
+                ev.append(StatusEvent(s.t_s, f"PRED: {self.prefilter.rate_note}", False))
+        while self._notes and self._rate_known:
             text, warning = self._notes.pop(0)
             ev.append(StatusEvent(s.t_s, text, warning))
         self.n_states += 1

@@ -91,6 +91,77 @@ SCALED: ScaledTable = {
 # the derived estimator rate stays within what a pre-filter on live sensor data can use
 RATE_HZ_DERIVED = (1.0, 100.0)
 
+# The measurements the identifier regresses on, per regression variable (docs/design.md sec.
+# 3b "The rates too"): each stream is a list of alternatives in the pre-filter's order of
+# preference (a rudder angle before an order; a water-speed log before the GPS, which gives
+# surge from SOG and, through the observer, sway when there is no log); an alternative is
+# any of its kinds (a heading or a rate-of-turn update both update the yaw rate).
+RATE_STREAMS: tuple[tuple[str, tuple[tuple[str, ...], ...]], ...] = (
+    ("heading", ((Kind.HEADING, Kind.YAW_RATE),)),
+    ("roll", ((Kind.ROLL, Kind.ROLL_RATE),)),
+    ("rudder", ((Kind.RUDDER,), (Kind.RUDDER_ORDER,))),
+    ("shaft", ((Kind.SHAFT_RPM,),)),
+    ("speed log", ((Kind.V_WATER_BODY, Kind.WATER_SPEED),)),
+    ("GPS", ((Kind.SOG_COG, Kind.V_GROUND_NED, Kind.POSITION),)),
+)
+_RATE_KINDS = frozenset(k for _, alts in RATE_STREAMS for kinds in alts for k in kinds)
+_RATE_SAMPLES = 64        # intervals kept per (kind, index): the median is over these
+
+
+class SensorRates:
+    """The update intervals the identification sensors actually deliver, learned from the
+    measurement times over the first ``learn_s`` of data (docs/design.md sec. 3b).
+
+    Per (kind, index) the median interval between distinct measurement times; per stream
+    (``RATE_STREAMS``) the fastest kind of its first alternative with data, the slowest index
+    (every rudder and shaft is needed); the GPS counts only without a water-speed log (surge and
+    sway then come from it). ``slowest()`` is the longest stream interval: the identifier's
+    regression variables are known no more often than that, and between two readings the
+    pre-filter only extrapolates. A pure function of the measurement sequence (a replay
+    learns the same)."""
+
+    def __init__(self) -> None:
+        self._last: dict[tuple[str, int], float] = {}
+        self._dts: dict[tuple[str, int], list[float]] = {}
+
+    def add(self, m: Measurement) -> None:
+        if m.kind not in _RATE_KINDS:
+            return
+        key = (m.kind, m.index)
+        last = self._last.get(key)
+        if last is not None and m.t_s <= last:
+            return          # the same reading through another sentence, or out of order
+        self._last[key] = m.t_s
+        if last is not None:
+            d = self._dts.setdefault(key, [])
+            if len(d) < _RATE_SAMPLES:
+                d.append(m.t_s - last)
+
+    def intervals(self) -> dict[str, float]:
+        """Stream name -> its update interval (s), for the streams with data."""
+        med: dict[str, list[float]] = {}
+        for (kind, _), d in self._dts.items():
+            med.setdefault(kind, []).append(float(np.median(d)))
+        kind_dt = {k: max(v) for k, v in med.items()}     # the slowest rudder / shaft
+        out = {}
+        for name, alts in RATE_STREAMS:
+            for kinds in alts:
+                have = [kind_dt[k] for k in kinds if k in kind_dt]
+                if have:
+                    out[name] = min(have)
+                    break
+        if "speed log" in out:
+            out.pop("GPS", None)
+        return out
+
+    def slowest(self) -> tuple[str, float]:
+        """(stream, interval s) of the slowest identification stream; ("", 0) without data."""
+        iv = self.intervals()
+        if not iv:
+            return "", 0.0
+        name = max(iv, key=lambda n: (iv[n], n))
+        return name, iv[name]
+
 
 @dataclass
 class PreFilterConfig:
@@ -102,7 +173,15 @@ class PreFilterConfig:
     L and U0 (``SCALED``; docs/design.md sec. 3b). A figure set here overrides the rule."""
 
     rate_hz: float | None = None         # estimator rate; None: 125 per L/U0 (5 Hz, thesis h = 0.2 s, for
-                                         # the containership), within RATE_HZ_DERIVED
+                                         # the containership), within RATE_HZ_DERIVED, then slowed to
+                                         # the sensors (steps_per_reading); a rate set here is kept
+    # With rate_hz unset: the estimator takes at most about this many steps per update of the
+    # slowest identification sensor (``SensorRates``, learned over the first rate_learn_s of
+    # data): the step is the whole multiple of the L/U0 step nearest to that interval / this.
+    # 5 = the thesis' h = 0.2 s on the containership's 1 Hz log (a sensor-rate figure, like
+    # the noise figures; 0 = the L/U0 step whatever the sensors)
+    steps_per_reading: float = 5.0
+    rate_learn_s: float = 5.0            # s of data the sensors' rates are learned from (absolute)
     hold_back_s: float = 0.0             # live: emit only up to t_now - this (input latency)
     gate_prob: float = 0.9999            # chi2 gate probability
     gate_reset_s: float = 3.0            # persistent rejection this long -> re-initialise (sensor glitch length)
@@ -494,8 +573,14 @@ class PreFilter:
     """Measurements in, ShipState at ``rate_hz`` out. See the module docstring."""
 
     def __init__(self, cfg: PreFilterConfig | None = None, scale: ShipScale | None = None) -> None:
-        self.cfg = (cfg or PreFilterConfig()).resolved(scale)
+        given = cfg or PreFilterConfig()
+        self.cfg = given.resolved(scale)
         self.h_s = 1.0 / self.cfg.rate_hz
+        # the step of 125 per L/U0 until the sensors' rates are known (``_learn_rate``)
+        self.sensor_rates: SensorRates | None = \
+            SensorRates() if given.rate_hz is None and self.cfg.steps_per_reading > 0 else None
+        self._t_first = math.nan             # first measurement processed (rate learning)
+        self.rate_note = ""                  # how the step was chosen, once it is (status)
         self.health = Health("prefilter", self.cfg.health)
         self.sources = SourceSelector(self.cfg.stale_s)
         self.frame: LocalFrame | None = None
@@ -564,6 +649,9 @@ class PreFilter:
         self._t_max = None
         self._k = None
         self._t_done = -math.inf
+        if self.sensor_rates is not None:    # still learning: from the new time base's data
+            self.sensor_rates = SensorRates()
+            self._t_first = math.nan
         self._reset_filters()
 
     # -- output ------------------------------------------------------------------------------
@@ -586,7 +674,7 @@ class PreFilter:
         # Bounded: a gap longer than clock_jump_s restarts the grid, so one poll emits at most
         # that many instants (plus restarts); a grid that does not advance (times so large
         # that k*h stops changing) ends the loop too.
-        budget = 2 * int(self.cfg.clock_jump_s * self.cfg.rate_hz) + 16
+        budget = 2 * int(self.cfg.clock_jump_s / h) + 16
         g_prev = -math.inf
         while budget > 0:
             budget -= 1
@@ -610,6 +698,13 @@ class PreFilter:
             while i < len(buf) and buf[i][0] <= g:
                 self._process(buf[i][2])
                 i += 1
+            if self.sensor_rates is not None and g >= self._t_first + self.cfg.rate_learn_s:
+                h = self._learn_rate()
+                if h != self.h_s:
+                    self.h_s = h      # the grid from here on: k h, the first instant >= g
+                    self._k = math.ceil(g / h - 1e-9)
+                    g_prev = -math.inf
+                    continue
             out.append(self._state(g))
             self._t_done = g
             self._k += 1
@@ -621,9 +716,29 @@ class PreFilter:
     def _count(self, d: dict[str, int], kind: str) -> None:
         d[kind] = d.get(kind, 0) + 1
 
+    def _learn_rate(self) -> float:
+        """The estimator step from the sensors' learned update intervals (``SensorRates``):
+        the L/U0 step h0 times the whole number nearest to (slowest interval / h0 /
+        steps_per_reading), at least 1. Decided once; the status tells it (``rate_note``)."""
+        assert self.sensor_rates is not None
+        c, h0 = self.cfg, self.h_s
+        name, dt = self.sensor_rates.slowest()
+        self.sensor_rates = None
+        m = max(1, round(dt / (h0 * c.steps_per_reading))) if dt > 0 else 1
+        m = max(1, min(m, math.floor(1.0 / (RATE_HZ_DERIVED[0] * h0) + 1e-9)))   # not below 1 Hz
+        h = h0 * m
+        self.rate_note = (f"estimator {1.0 / h:.3g} Hz"
+                          + (f", slowest sensor {name} {1.0 / dt:.3g} Hz" if dt > 0 else "")
+                          + (f" (1/{m} of the L/U0 rate)" if m > 1 else ""))
+        return h
+
     def _process(self, m: Measurement) -> None:
         c = self.cfg
         kind, t = m.kind, m.t_s
+        if self.sensor_rates is not None:
+            if not math.isfinite(self._t_first):
+                self._t_first = t
+            self.sensor_rates.add(m)
         vals = m.values
         if not all(map(math.isfinite, vals)):
             self._count(self.rejected, kind)
@@ -883,6 +998,8 @@ class PreFilter:
             "missing": dict(sorted(self.missing.items())),
             "events": self.health.snapshot(),
             "sources": self.sources.status(),
+            "rate": self.rate_note or ("learning the sensors' rates" if self.sensor_rates is not None
+                                       else f"estimator {1.0 / self.h_s:.3g} Hz"),
             "rudder": self.rudder_source,   # "sensor", "order" (steering-gear model) or "none"
             "steering": ("rudder" if self.rudder_seen else
                          "differential thrust" if "diff_thrust" in self._ever_valid else "none"),
