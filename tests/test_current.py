@@ -153,3 +153,24 @@ def test_no_doppler_observer_with_the_identified_model_on_the_nonlinear_ship():
     assert model.usable and est.estimate.mode == "observer"
     assert max(sway) < 0.03
     assert max(a for a, _ in cur) < 1.0 and max(b for _, b in cur) < 0.03
+
+
+def test_gate_stays_open_through_continuous_manoeuvring():
+    """A zig-zag never passes the quiet gate: after gate_timeout_s the turning samples are used
+    until a quiet sample comes again (every state, not one per timeout: that froze the estimate
+    at what the first straight leg gave, its GPS velocity error with it; bench/fleet.py 1:50
+    model with the ship's 2 Hz GPS: current 0.06 m/s off = 0.29 L over the horizon)."""
+    est = CurrentEstimator()
+    states = _noisy(_states(scenario="zigzag20", duration_s=600.0))
+    t_open = None
+    used_open = n_open = 0
+    for s in states:
+        k = est.samples_used
+        est.update(s)
+        if s.t_s > 60.0 + est.cfg.gate_timeout_s + 10.0 and not est._quiet(s):
+            t_open = t_open or s.t_s
+            n_open += 1
+            used_open += est.samples_used > k
+    assert t_open is not None and n_open > 500
+    assert used_open > 0.9 * n_open
+    assert est.estimate.valid and _err(est.estimate)[0] < 3.0 and _err(est.estimate)[1] < 0.1

@@ -100,6 +100,7 @@ class CurrentEstimator:
         self._buf: deque[tuple[float, float]] = deque(maxlen=max(1, self.cfg.window))
         self._lp: tuple[float, float] | None = None
         self._t_last_update = NAN
+        self._t_last_quiet = NAN
         self._t_last_state = NAN
         self._t_first = NAN
         self.estimate: CurrentEstimate = NO_CURRENT
@@ -125,9 +126,16 @@ class CurrentEstimator:
         self._t_last_state = s.t_s
         if self._doppler_ok(s):
             self._warm_observer(s, model)
-            stale = (not math.isfinite(self._t_last_update)
-                     or s.t_s - self._t_last_update > c.gate_timeout_s)
-            if self._quiet(s) or (stale and s.t_s - self._t_first >= c.gate_timeout_s):
+            # the gate opens after gate_timeout_s without a quiet sample and stays open until
+            # a quiet sample comes again (timed from the last quiet sample, not the last update:
+            # else a zig-zag let one sample in per timeout and the estimate stayed what the
+            # first straight leg gave, with its GPS velocity error)
+            quiet = self._quiet(s)
+            if quiet:
+                self._t_last_quiet = s.t_s
+            stale = (not math.isfinite(self._t_last_quiet)
+                     or s.t_s - self._t_last_quiet > c.gate_timeout_s)
+            if quiet or (stale and s.t_s - self._t_first >= c.gate_timeout_s):
                 cphi = math.cos(s.phi_rad) if (c.use_roll and s.ok("phi_rad")) else 1.0
                 cp, sp = math.cos(s.psi_rad), math.sin(s.psi_rad)
                 wn = s.u_mps * cp - s.v_mps * cphi * sp  # eq. 4.14: R_b->i V_Wb
