@@ -77,8 +77,12 @@ def test_bg_zeus_sailing_yacht():
         for m in par.parse(r.payload, r.t_s, r.source):
             pf.add(m)
         states.extend(pf.poll(r.t_s))
-    assert pf.cfg.rate_hz == 125.0 / 4.0          # 125 states per L/U0 = 4 s
-    assert 140 * pf.cfg.rate_hz <= len(states) <= 150 * pf.cfg.rate_hz
+    assert pf.cfg.rate_hz == 125.0 / 4.0          # 125 states per L/U0 = 4 s ...
+    # ... for the first 5 s, then about 5 per reading of its slowest sensor (1 Hz heel and speed)
+    assert 4.0 <= 1.0 / pf.h_s <= 8.0 and "slowest sensor" in pf.rate_note
+    span = states[-1].t_s - states[0].t_s
+    assert 140.0 <= span <= 150.0
+    assert abs(len(states) - (5.0 * pf.cfg.rate_hz + (span - 5.0) / pf.h_s)) < 5
     ok = [s for s in states if s.ok("psi_rad", "r_radps", "u_mps", "lat_deg")]
     assert len(ok) > 0.95 * len(states)
     assert sum(s.ok("phi_rad") for s in states) > 0.95 * len(states)
