@@ -85,8 +85,10 @@ def test_page_shows_the_companions_predictions_live(tmp_path):
         wait_for(lambda: int(js("return Number(document.getElementById('path').dataset.points)")) > 0, 30.0,
                  what="a predicted path drawn")
         # ---- the drawn prediction is the companion's record (same t), point for point
-        checked = 0
-        for _ in range(3):
+        # a max roll the corridor cannot bound is withheld (JSON null): the page then shows '-'.
+        # Check records until three agree and at least one of them carried a number.
+        checked = with_roll = 0
+        while (checked < 3 or with_roll < 1) and sim_t() < DROP[0] - 30.0:
             got = js("""const p = document.getElementById('path');
                 return [Number(p.dataset.t), Number(p.dataset.points),
                         document.getElementById('roll-port').dataset.value,
@@ -98,13 +100,18 @@ def test_page_shows_the_companions_predictions_live(tmp_path):
             rec = wait_for(lambda t=t: predictions_by_t(pred).get(round(t, 2)), 5.0,
                            what=f"the prediction at t={t} the page shows, in the file")
             assert n_pts == len(rec["path"]) and n_pts > 10
-            assert float(port) == pytest.approx(rec["max_roll_port_deg"], abs=1e-3)
-            assert float(stbd) == pytest.approx(rec["max_roll_stbd_deg"], abs=1e-3)
-            assert f"{rec['max_roll_port_deg']:.1f}" in port_text
+            if rec["max_roll_port_deg"] is None or rec["max_roll_stbd_deg"] is None:
+                assert rec["max_roll_port_deg"] is None and rec["max_roll_stbd_deg"] is None
+                assert port == "" and stbd == "" and port_text.startswith("P -")
+            else:
+                assert float(port) == pytest.approx(rec["max_roll_port_deg"], abs=1e-3)
+                assert float(stbd) == pytest.approx(rec["max_roll_stbd_deg"], abs=1e-3)
+                assert f"{rec['max_roll_port_deg']:.1f}" in port_text
+                with_roll += 1
             assert ticks == int(rec["horizon_s"] // 30)
             checked += 1
             time.sleep(1.2)
-        assert checked == 3
+        assert checked >= 3 and with_roll >= 1, f"{checked} records checked, {with_roll} with a max roll"
         wait_for(lambda: sim_t() >= 60.0, 30.0, what="60 s of simulated time on the page")
         driver.save_screenshot(str(shots / "display_60s.png"))
         assert int(js("return Number(document.getElementById('track').dataset.points)")) > 10
