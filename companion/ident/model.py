@@ -25,6 +25,7 @@ output's parameter mean and covariance (P scaled by the residual variance) as na
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -127,12 +128,22 @@ def _coef_names(s: Structure) -> list[str]:
     return names
 
 
-@lru_cache(maxsize=64)
-def _compile(s: Structure, array: bool):
-    """The step functions of structure ``s`` (Pollard 2003 eq. 4.15-4.19, 2.6), generated once
-    from the rate and term expressions so the same arithmetic runs on floats (the predictor's
-    inner loop, ~1.5 us a step) and on arrays over an ensemble (``array``: numpy floors and
-    sign functions). Returns ``make(c, ce, sa, sce)`` -> (lateral, rates, surge, surge_acc)."""
+class _StepText(NamedTuple):
+    """The generated text of one structure's step (``_step_text``): the lateral step's
+    statements (``lateral``, ending in the ``lat_ret`` expression), the term and rate
+    expressions, the surge acceleration, and the constants the text uses."""
+
+    lateral: list[str]
+    lat_ret: str
+    terms: list[str]
+    rates: list[str]
+    acc: str
+    consts: dict
+
+
+def _step_text(s: Structure, array: bool) -> _StepText:
+    """The step of structure ``s`` as text (Pollard 2003 eq. 4.15-4.19, 2.6): one definition
+    for the step functions of ``_compile`` and the predictor's inlined path (``inline_step``)."""
     no = len(s.outputs)
     q = _lateral_rate_exprs(s)
     terms = [f"t{j} = {LATERAL_TERM_EXPR[t]}" for j, t in enumerate(s.terms)]
@@ -149,61 +160,113 @@ def _compile(s: Structure, array: bool):
     if not array:
         acc = acc.replace("sgnsqrt(nn)", "_copysign(_sqrt(abs(nn)), nn)")
     floor = "U = _max(U_mps, 1e-3)" if array else "U = U_mps if U_mps > 1e-3 else 1e-3"
-    floor1 = ("if U1_mps is not None:\n            U = _max(U1_mps, 1e-3)" if array else
-              "if U1_mps is not None and U1_mps > 1e-3:\n            U = U1_mps")
+    floor1 = (["if U1_mps is not None:", "    U = _max(U1_mps, 1e-3)"] if array else
+              ["if U1_mps is not None and U1_mps > 1e-3:", "    U = U1_mps"])
     # a state the structure does not output is held (v) or zero (p)
     back = {"v": "v_mps", "p": "0.0", "r": "r_radps"}
     for i, o in enumerate(s.outputs):
         back[o] = f"({o} + tau * q{i}) * {'U' if o == 'v' else 'kU'}"
-    ret = ", ".join(back[o] for o in ("v", "p", "r"))
+    lateral = [floor, "tau = h * U / L", "v = v_mps / U", "p = p_radps * L / U", "r = r_radps * L / U",
+               "f = phi_rad", "k = u0sq / (U * U)", *terms, *(f"q{i} = {e}" for i, e in enumerate(q)),
+               "if first:", "    " + "; ".join(f"q{i} = q{i} + ce{i}" for i in range(no)), *floor1,
+               "kU = U / L"]
+    consts = {"h": s.h_s, "L": s.length_m, "U0": s.u0_mps, "u0sq": s.u0_mps ** 2,
+              "U0U0": s.u0_mps * s.u0_mps, "U0nref": s.u0_mps * s.n_ref_rpm, "nref2": s.n_ref_rpm * s.n_ref_rpm,
+              "n_ref": s.n_ref_rpm}
+    return _StepText(lateral, ", ".join(back[o] for o in ("v", "p", "r")), terms, q, acc, consts)
+
+
+@lru_cache(maxsize=64)
+def _compile(s: Structure, array: bool):
+    """The step functions of structure ``s`` (Pollard 2003 eq. 4.15-4.19, 2.6), generated once
+    from the rate and term expressions so the same arithmetic runs on floats (the predictor's
+    inner loop, ~1.5 us a step) and on arrays over an ensemble (``array``: numpy floors and
+    sign functions). Returns ``make(c, ce, sa, sce)`` -> (lateral, rates, surge, surge_acc)."""
+    t = _step_text(s, array)
     ind = "\n        "
     src = f"""
 def make(c, ce, sa, sce):
-    {", ".join(_coef_names(s))}{"," if len(_coef_names(s)) == 1 else ""} = c
-    {", ".join(f"ce{i}" for i in range(no))}, = ce
-    {", ".join(f"s{j}" for j in range(len(sn)))}, = sa
+    {_unpack(s)}
 
     def lateral(v_mps, p_radps, r_radps, phi_rad, d, U_mps, first, U1_mps=None):
-        {floor}
-        tau = h * U / L
-        v = v_mps / U
-        p = p_radps * L / U
-        r = r_radps * L / U
-        f = phi_rad
-        k = u0sq / (U * U)
-        {ind.join(terms) or "pass"}
-        {ind.join(f"q{i} = {e}" for i, e in enumerate(q))}
-        if first:
-            {"; ".join(f"q{i} = q{i} + ce{i}" for i in range(no))}
-        {floor1}
-        kU = U / L
-        return {ret}
+        {ind.join(t.lateral)}
+        return {t.lat_ret}
 
     def rates(v, p, r, f, d, k):
-        {ind.join(terms) or "pass"}
-        return {", ".join(q)},
+        {ind.join(t.terms) or "pass"}
+        return {", ".join(t.rates)},
 
     def surge_acc(u, v, r, dsq, nn):
-        return {acc}
+        return {t.acc}
 
     def surge(u, v, r, dsq, nn, first):
         if not has_surge:
             return u
-        acc = {acc}
+        acc = {t.acc}
         if first:
             acc = acc + sce
         return u + h * acc * u0sq / L
 
     return lateral, rates, surge, surge_acc
 """
-    ns = {"h": s.h_s, "L": s.length_m, "U0": s.u0_mps, "u0sq": s.u0_mps ** 2,
-          "U0U0": s.u0_mps * s.u0_mps, "U0nref": s.u0_mps * s.n_ref_rpm, "nref2": s.n_ref_rpm * s.n_ref_rpm,
-          "_copysign": math.copysign, "_sqrt": math.sqrt,
-          "n_ref": s.n_ref_rpm, "has_surge": s.surge_regressed,
+    ns = {**t.consts, "_copysign": math.copysign, "_sqrt": math.sqrt, "has_surge": s.surge_regressed,
           "_max": np.maximum, "abs": np.abs if array else abs,
           "sgnsqrt": (lambda x: np.sign(x) * np.sqrt(np.abs(x))) if array else sgnsqrt}
     exec(compile(src, f"<model step {s.kind}>", "exec"), ns)  # noqa: S102 (generated above)
     return ns["make"]
+
+
+def _unpack(s: Structure) -> str:
+    """The statement binding ``c, ce, sa`` (``StepCoefs``) to the coefficient names of the text."""
+    names = _coef_names(s)
+    no, nsurge = len(s.outputs), len(s.surge_columns)
+    return (f"{', '.join(names)}{',' if len(names) == 1 else ''} = c\n    "
+            f"{', '.join(f'ce{i}' for i in range(no))}, = ce\n    "
+            f"{', '.join(f's{j}' for j in range(nsurge))}, = sa")
+
+
+_IDENT = re.compile(r"\b[A-Za-z_][A-Za-z0-9_]*\b")
+
+
+def inline_step(s: Structure, names: dict[str, str]) -> tuple[str, list[str], dict]:
+    """One float step of ``s`` as statements for a caller's loop (the predictor's path,
+    companion.predict.predictor): the surge then the lateral step of ``_compile``, the same
+    text and so the same float operations, with no call between. ``names`` maps the steps'
+    inputs and outputs to the caller's variables: ``u v p r phi delta dsq nn U U1 first`` in,
+    ``u1 v1 p1 r1`` out (``hold_u`` true: the surge held, as without a thrust input). The
+    steps' own locals and constants get an ``m_`` prefix. Returns (the coefficients' unpacking
+    from ``c, ce, sa, sce``, the step's lines, the constants' namespace)."""
+    t = _step_text(s, False)
+    consts = {"m_" + k: v for k, v in t.consts.items()}
+    coefs = set(_coef_names(s)) | {f"ce{i}" for i in range(len(s.outputs))} \
+        | {f"s{j}" for j in range(len(s.surge_columns))} | {"sce"}
+    keep = coefs | {"abs", "if", "else", "and", "not", "is", "None", "_copysign", "_sqrt"}
+
+    def renamer(params: dict[str, str]):
+        def sub(m: re.Match) -> str:
+            w = m.group(0)
+            if w in params:
+                return params[w]
+            return w if w in keep else "m_" + w
+        return lambda text: _IDENT.sub(sub, text)
+
+    lat = renamer({"v_mps": names["v"], "p_radps": names["p"], "r_radps": names["r"], "phi_rad": names["phi"],
+                   "d": names["delta"], "U_mps": names["U"], "U1_mps": names["U1"], "first": names["first"]})
+    sur = renamer({"u": names["u"], "v": names["v"], "r": names["r"], "dsq": names["dsq"], "nn": names["nn"],
+                   "first": names["first"]})
+    u1 = names["u1"]
+    lines = [f"if {names['hold_u']}:", f"    {u1} = {names['u']}"]
+    if s.surge_regressed:
+        lines += ["else:", f"    {sur('acc')} = {sur(t.acc)}", f"    if {names['first']}:",
+                  f"        {sur('acc')} = {sur('acc')} + sce",
+                  f"    {u1} = {sur('u + h * acc * u0sq / L')}"]
+    else:
+        lines = [f"{u1} = {names['u']}"]
+    lines += [f"{names['U1']} = {names['U1_expr']}"]
+    lines += [lat(x) for x in t.lateral]
+    lines += [f"{names['v1']}, {names['p1']}, {names['r1']} = {lat(t.lat_ret)}"]
+    consts.update({"_copysign": math.copysign, "_sqrt": math.sqrt, "abs": abs})
+    return _unpack(s), lines, consts
 
 
 class StepCoefs(NamedTuple):
@@ -362,6 +425,12 @@ class IdentifiedModel:
 
     def _surge_theta(self) -> np.ndarray:
         return np.concatenate([np.asarray(self.surge_a, float), np.asarray(self.surge_C, float)])
+
+    @property
+    def step_coefs(self) -> StepCoefs:
+        """The bound step (float coefficients) that ``lateral_step`` and ``surge_step`` run;
+        the predictor's path inlines it (companion.predict.predictor, ``inline_step``)."""
+        return self._k  # type: ignore[attr-defined]
 
     @property
     def needs_thrust(self) -> bool:

@@ -57,33 +57,47 @@ def skill(k: StepCoefs, buf, roll_row: str) -> tuple[dict[str, float], float, fl
     errors of persistence, number of records)."""
     s = k.structure
     states, outputs = s.states, s.outputs
-    outs = [states.index(o) for o in outputs]
+    iv = states.index("v") if "v" in states else -1
     ip = states.index("p") if "p" in states else -1
+    ir = states.index("r")
     iphi = states.index("phi") if "phi" in states else -1
+    qv, qp, qr = (outputs.index(o) if o in outputs else -1 for o in ("v", "p", "r"))
     trap = roll_row == "trapezoid"
-    x = list(buf[0].x_prev)
-    x0 = list(x)
-    no = len(outs)
-    err = [0.0] * no
-    pers = [0.0] * no
-    pos = [("v", "p", "r", "phi").index(x) for x in states]
+    rates = k.rates
+    x0 = buf[0].x_prev
+    # scalar states (a state the structure lacks stays 0, as ``rates`` takes it)
+    v = v0 = x0[iv] if iv >= 0 else 0.0
+    p = p0 = x0[ip] if ip >= 0 else 0.0
+    r = r0 = x0[ir]
+    f = x0[iphi] if iphi >= 0 else 0.0
+    ev = ep = er = pv = pp = pr = 0.0
     U0sq = s.u0_mps ** 2
-    x4 = [0.0, 0.0, 0.0, 0.0]
     for rec in buf:
-        for q, s_ in zip(pos, x):
-            x4[q] = s_
-        rates = k.rates(x4[0], x4[1], x4[2], x4[3], rec.delta_rad, U0sq / (rec.U_mps * rec.U_mps))
-        xnew = list(x)
-        for j, q in zip(outs, rates):
-            xnew[j] = x[j] + rec.tau * q
-        if iphi >= 0:
-            xnew[iphi] = x[iphi] + rec.tau * (0.5 * (x[ip] + xnew[ip]) if trap else x[ip])
-        x = xnew
-        for i, j in enumerate(outs):
-            e = x[j] - rec.x_now[j]
-            err[i] += e * e
-            e = x0[j] - rec.x_now[j]
-            pers[i] += e * e
+        tau = rec.tau
+        xn = rec.x_now
+        q = rates(v, p, r, f, rec.delta_rad, U0sq / (rec.U_mps * rec.U_mps))
+        if qv >= 0:
+            v = v + tau * q[qv]
+            e = v - xn[iv]
+            ev += e * e
+            e = v0 - xn[iv]
+            pv += e * e
+        if qp >= 0:
+            p1 = p + tau * q[qp]
+            f = f + tau * (0.5 * (p + p1) if trap else p)
+            p = p1
+            e = p - xn[ip]
+            ep += e * e
+            e = p0 - xn[ip]
+            pp += e * e
+        r = r + tau * q[qr]
+        e = r - xn[ir]
+        er += e * e
+        e = r0 - xn[ir]
+        pr += e * e
+    by_out = {"v": (ev, pv), "p": (ep, pp), "r": (er, pr)}
+    err = [by_out[o][0] for o in outputs]
+    pers = [by_out[o][1] for o in outputs]
     names = list(outputs)
     if s.surge_regressed and all(rec.surge is not None for rec in buf):
         L, U0 = s.length_m, s.u0_mps
@@ -127,7 +141,11 @@ def hindcast(k: StepCoefs, buf, roll_row: str) -> Hindcast:
     the constant-turn-rate arc (start yaw rate, speed and drift angle held) are integrated to
     paths, and so are the measured states (the sailed track through the water). Distances
     are in L and times in tau = h U / L, so the check is scale-free (docs/design.md sec. 7b).
-    A model path that blows up ends infinitely far away."""
+    A model path that blows up ends infinitely far away.
+
+    The model runs on scalar states (v, p, r, phi; a state the structure lacks stays 0, as
+    ``StepCoefs.rates`` takes it) and each step's cos / sin is taken once: the same float
+    operations as a state list would give, at half the cost (bench/budget.py)."""
     s = k.structure
     states, outputs = s.states, s.outputs
     outs = [states.index(o) for o in outputs]
@@ -135,71 +153,80 @@ def hindcast(k: StepCoefs, buf, roll_row: str) -> Hindcast:
     ir = states.index("r")
     ip = states.index("p") if "p" in states else -1
     iphi = states.index("phi") if "phi" in states else -1
+    # each output's place in the tuple ``rates`` returns (-1: not an output)
+    qv, qp, qr = (outputs.index(o) if o in outputs else -1 for o in ("v", "p", "r"))
+    moved_idx = [j for j in outs if j != ip]
     trap = roll_row == "trapezoid"
     L, U0 = s.length_m, s.u0_mps
     U0sq = U0 * U0
     g = U0sq / L
     surge = s.surge_regressed and all(rec.surge is not None for rec in buf)
+    rates, surge_acc = k.rates, k.surge_acc
     first = buf[0]
-    x = list(first.x_prev)
-    x0 = list(x)
-    pos = [("v", "p", "r", "phi").index(q) for q in states]
-    x4 = [0.0, 0.0, 0.0, 0.0]
+    x0 = first.x_prev
     cos, sin, sqrt = math.cos, math.sin, math.sqrt
     Ua = first.U_mps
     u = first.surge.u0_mps if surge else Ua
     va0 = x0[iv] if iv >= 0 else 0.0
     ra = x0[ir] * Ua / L                    # the arc's yaw rate (rad/s), held
     ca, sa = sqrt(max(0.0, 1.0 - va0 * va0)), va0   # its course relative to the heading
+    # the model's states
+    v = x0[iv] if iv >= 0 else 0.0
+    p = x0[ip] if ip >= 0 else 0.0
+    r = x0[ir]
+    f = x0[iphi] if iphi >= 0 else 0.0
     # sailed track, arc, model: heading and position (in L)
     pt = at = pm = 0.0
     nt = et = na = ea = nm = em = 0.0
     moved = 0.0
+    dt = 0.0
     try:
         for rec in buf:
-            dt = rec.tau * L / rec.U_mps
+            tau_r = rec.tau
+            dt = tau_r * L / rec.U_mps
+            xp, xn = rec.x_prev, rec.x_now
             # the sailed track from the measured states (means over the step)
-            vt = 0.5 * (rec.x_prev[iv] + rec.x_now[iv]) if iv >= 0 else 0.0
-            dpsi = rec.tau * 0.5 * (rec.x_prev[ir] + rec.x_now[ir])
+            vt = 0.5 * (xp[iv] + xn[iv]) if iv >= 0 else 0.0
+            dpsi = tau_r * 0.5 * (xp[ir] + xn[ir])
             c = pt + 0.5 * dpsi
             ut = sqrt(max(0.0, 1.0 - vt * vt))
-            nt += rec.tau * (ut * cos(c) - vt * sin(c))
-            et += rec.tau * (ut * sin(c) + vt * cos(c))
+            cc, sc = cos(c), sin(c)
+            nt += tau_r * (ut * cc - vt * sc)
+            et += tau_r * (ut * sc + vt * cc)
             pt += dpsi
             # the arc
             da = ra * dt
             c = at + 0.5 * da
             step = Ua * dt / L
-            na += step * (ca * cos(c) - sa * sin(c))
-            ea += step * (ca * sin(c) + sa * cos(c))
+            cc, sc = cos(c), sin(c)
+            na += step * (ca * cc - sa * sc)
+            ea += step * (ca * sc + sa * cc)
             at += da
             # the model at its own speed
-            vm = x[iv] if iv >= 0 else 0.0
-            Um = u / sqrt(max(1e-6, 1.0 - vm * vm)) if surge else Ua
+            Um = u / sqrt(max(1e-6, 1.0 - v * v)) if surge else Ua
             tau = dt * Um / L
-            for q, s_ in zip(pos, x):
-                x4[q] = s_
-            rates = k.rates(x4[0], x4[1], x4[2], x4[3], rec.delta_rad, U0sq / (Um * Um))
-            xnew = list(x)
-            for j, q in zip(outs, rates):
-                xnew[j] = x[j] + tau * q
-            if iphi >= 0:
-                xnew[iphi] = x[iphi] + tau * (0.5 * (x[ip] + xnew[ip]) if trap else x[ip])
+            q = rates(v, p, r, f, rec.delta_rad, U0sq / (Um * Um))
+            v1 = v + tau * q[qv] if qv >= 0 else v
+            r1 = r + tau * q[qr]
+            if qp >= 0:
+                p1 = p + tau * q[qp]
+                f += tau * (0.5 * (p + p1) if trap else p)
+                p = p1
             if surge:
                 sr = rec.surge
-                u += dt * g * k.surge_acc(u, vm * Um, x[ir] * Um / L, sr.delta_sq_rad2, sr.n_abs_n_rpm2)
-            vbar = 0.5 * (vm + (xnew[iv] if iv >= 0 else 0.0))
-            dpsi = tau * 0.5 * (x[ir] + xnew[ir])
+                u += dt * g * surge_acc(u, v * Um, r * Um / L, sr.delta_sq_rad2, sr.n_abs_n_rpm2)
+            vbar = 0.5 * (v + v1)
+            dpsi = tau * 0.5 * (r + r1)
             c = pm + 0.5 * dpsi
             ub = sqrt(max(0.0, 1.0 - vbar * vbar))
-            nm += tau * (ub * cos(c) - vbar * sin(c))
-            em += tau * (ub * sin(c) + vbar * cos(c))
+            cc, sc = cos(c), sin(c)
+            nm += tau * (ub * cc - vbar * sc)
+            em += tau * (ub * sc + vbar * cc)
             pm += dpsi
-            x = xnew
-            for j in outs:
-                if j != ip:
-                    e = rec.x_now[j] - x0[j]
-                    moved += e * e
+            v, r = v1, r1
+            for j in moved_idx:
+                e = xn[j] - x0[j]
+                moved += e * e
     except (ArithmeticError, ValueError):
         nm = math.inf
     dm = math.hypot(nm - nt, em - et)

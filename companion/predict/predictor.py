@@ -54,6 +54,7 @@ machine).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -446,65 +447,26 @@ class Predictor:
         vn0 = u * cpsi - v * cphi * spsi + cn
         ve0 = u * spsi + v * cphi * cpsi + ce
         rdot0 = r * cphi
-        N = E = 0.0
-        phi_min = phi_max = phi
-        pts = [(0.0, 0.0, 0.0, psi, phi)]
-        lateral = model.lateral_step
         # prime-I models: convert the new prime state back at the new speed (see PredictConfig)
         prime = c.prime_speed_update and model.prime_I
-        noise = c.first_step_noise
-        surge = model.surge_step
-        if not state.ok("n_abs_n_rpm2") and model.needs_thrust:
-            surge = _hold_surge   # eq. 2.6 without the thrust input would stop the ship
-        sqrt, cos, sin = math.sqrt, math.cos, math.sin
-        hh = 0.5 * h             # the trapezoid's h/2 (0.5 * h * x evaluates as hh * x)
-        first = noise
-        to_track = every         # steps to the next published point
-        for k1 in range(1, n_steps + 1):
-            U = sqrt(u * u + v * v)
-            u1 = surge(u, v, r, dsq, nabs, first)
-            v1, p1, r1 = lateral(v, p, r, phi, delta, U, first, sqrt(u1 * u1 + v * v) if prime else None)
-            first = False
-            phi1 = phi + hh * (p + p1)
-            # inside the envelope (also false for nan): else the path is not published
-            if not (-roll_lim <= phi1 <= roll_lim and -speed_lim <= u1 <= speed_lim
-                    and -speed_lim <= v1 <= speed_lim and -r_lim <= r1 <= r_lim):
-                self.fault = _diverged_why(k1 * h, phi1, u1, v1, r1, roll_lim, speed_lim, r_lim)
-                return None
-            if rk:
-                cphi1 = cos(phi1)
-                rdot1 = r1 * cphi1
-                vc1 = v1 * cphi1
-            else:                # cos phi taken as 1 (x * 1.0 is x)
-                rdot1, vc1 = r1, v1
-            psi1 = psi + hh * (rdot0 + rdot1)
-            cpsi, spsi = cos(psi1), sin(psi1)
-            vn1 = u1 * cpsi - vc1 * spsi + cn
-            ve1 = u1 * spsi + vc1 * cpsi + ce
-            N += hh * (vn0 + vn1)
-            E += hh * (ve0 + ve1)
-            v, p, r, phi, psi = v1, p1, r1, phi1, psi1
-            u = u1
-            vn0, ve0, rdot0 = vn1, ve1, rdot1
-            if phi < phi_min:
-                phi_min = phi
-            elif phi > phi_max:
-                phi_max = phi
-            if follow:
-                d = (order - delta) * lag
-                if d > max_step:
-                    d = max_step
-                elif d < -max_step:
-                    d = -max_step
-                delta += d
-                dsq = delta * delta / n_rud  # equal rudders
-            if follow_n:
-                n_cur = n_ord + (n_cur - n_ord) * a_n
-                nabs = nabs_per * n_cur * abs(n_cur)
-            to_track -= 1
-            if to_track == 0 or k1 == n_steps:
-                pts.append((k1 * h, N, E, psi, phi))
-                to_track = every
+        # eq. 2.6 without the thrust input would stop the ship: the surge held
+        hold_u = not state.ok("n_abs_n_rpm2") and model.needs_thrust
+        k = getattr(model, "step_coefs", None)
+        if k is not None:    # an identified model: its float step inlined in the loop
+            path, head = _path_fn(k.structure), (k.c, k.ce, k.sa, k.sce)
+        else:
+            path, head = _path_fn(None), (_hold_surge if hold_u else model.surge_step, model.lateral_step)
+        if not follow:
+            order = lag = max_step = 0.0
+        if not follow_n:
+            n_ord = n_cur = a_n = nabs_per = 0.0
+        pts, phi_min, phi_max, out = path(
+            *head, u, v, p, r, phi, psi, delta, dsq, nabs, cn, ce, vn0, ve0, rdot0, h, n_steps, every,
+            roll_lim, speed_lim, r_lim, rk, prime, c.first_step_noise, hold_u, follow, order, lag,
+            max_step, n_rud, follow_n, n_ord, n_cur, a_n, nabs_per)
+        if out is not None:   # left the envelope at (t, phi, u, v, r)
+            self.fault = _diverged_why(*out, roll_lim, speed_lim, r_lim)
+            return None
         name = model.name
         # The model runs in the sensors' frame (its bias terms absorb a roll-sensor offset);
         # publish the true roll: measured minus the identified roll bias (sec. V.E.2).
@@ -518,6 +480,96 @@ class Predictor:
 
 def _hold_surge(u, v, r, dsq, nn, first):
     return u
+
+
+# The model path's loop (``Predictor._predict_model``; module docstring), one text with two
+# instances (``_path_fn``): the model's steps called (any ``PredictionModel``), or an identified
+# model's float step inlined (companion.ident.model.inline_step: the same float operations
+# without two calls and their argument tuples per step; bench/budget.py). Envelope exit:
+# (None, 0, 0, (t, phi, u, v, r)).
+_PATH_SRC = """
+def path({head}, u, v, p, r, phi, psi, delta, dsq, nabs, cur_n, cur_e, vn0, ve0, rdot0, h, n_steps,
+         every, roll_lim, speed_lim, r_lim, rk, prime, first, hold_u, follow, order, lag, max_step,
+         n_rud, follow_n, n_ord, n_cur, a_n, nabs_per):
+    {unpack}
+    sqrt, cos, sin = _sqrt, _cos, _sin
+    hh = 0.5 * h             # the trapezoid's h/2 (0.5 * h * x evaluates as hh * x)
+    N = E = 0.0
+    phi_min = phi_max = phi
+    pts = [(0.0, 0.0, 0.0, psi, phi)]
+    to_track = every         # steps to the next published point
+    roll_lo, speed_lo, r_lo = -roll_lim, -speed_lim, -r_lim
+    for k1 in range(1, n_steps + 1):
+        U = sqrt(u * u + v * v)
+        {step}
+        first = False
+        phi1 = phi + hh * (p + p1)
+        # inside the envelope (also false for nan): else the path is not published
+        if not (roll_lo <= phi1 <= roll_lim and speed_lo <= u1 <= speed_lim
+                and speed_lo <= v1 <= speed_lim and r_lo <= r1 <= r_lim):
+            return None, 0.0, 0.0, (k1 * h, phi1, u1, v1, r1)
+        if rk:
+            cphi1 = cos(phi1)
+            rdot1 = r1 * cphi1
+            vc1 = v1 * cphi1
+        else:                # cos phi taken as 1 (x * 1.0 is x)
+            rdot1, vc1 = r1, v1
+        psi1 = psi + hh * (rdot0 + rdot1)
+        cpsi, spsi = cos(psi1), sin(psi1)
+        vn1 = u1 * cpsi - vc1 * spsi + cur_n
+        ve1 = u1 * spsi + vc1 * cpsi + cur_e
+        N += hh * (vn0 + vn1)
+        E += hh * (ve0 + ve1)
+        u, v, p, r = u1, v1, p1, r1
+        phi, psi = phi1, psi1
+        vn0, ve0, rdot0 = vn1, ve1, rdot1
+        if phi < phi_min:
+            phi_min = phi
+        elif phi > phi_max:
+            phi_max = phi
+        if follow:
+            d = (order - delta) * lag
+            if d > max_step:
+                d = max_step
+            elif d < -max_step:
+                d = -max_step
+            delta += d
+            dsq = delta * delta / n_rud  # equal rudders
+        if follow_n:
+            n_cur = n_ord + (n_cur - n_ord) * a_n
+            nabs = nabs_per * n_cur * abs(n_cur)
+        to_track -= 1
+        if to_track == 0 or k1 == n_steps:
+            pts.append((k1 * h, N, E, psi, phi))
+            to_track = every
+    return pts, phi_min, phi_max, None
+"""
+_CALLED_STEP = ("u1 = surge(u, v, r, dsq, nabs, first)",
+                "v1, p1, r1 = lateral(v, p, r, phi, delta, U, first, sqrt(u1 * u1 + v * v) if prime else None)")
+
+
+@functools.lru_cache(maxsize=32)
+def _path_fn(structure):
+    """The path loop (``_PATH_SRC``) calling ``surge, lateral`` (``structure`` None), or with
+    the float step of ``structure`` (companion.ident.model.Structure) inlined, its
+    coefficients taken as ``c, ce, sa, sce`` (``StepCoefs``)."""
+    ns = {"_sqrt": math.sqrt, "_cos": math.cos, "_sin": math.sin}
+    if structure is None:
+        head, unpack, step = "surge, lateral", "pass", list(_CALLED_STEP)
+    else:
+        from companion.ident.model import inline_step
+
+        names = {"u": "u", "v": "v", "p": "p", "r": "r", "phi": "phi", "delta": "delta", "dsq": "dsq",
+                 "nn": "nabs", "U": "U", "U1": "U1", "U1_expr": "sqrt(u1 * u1 + v * v) if prime else None",
+                 "first": "first", "hold_u": "hold_u", "u1": "u1", "v1": "v1", "p1": "p1", "r1": "r1"}
+        unpack, step, consts = inline_step(structure, names)
+        # the step's constants and functions bound to locals once per path (fast lookups)
+        unpack += f"\n    {', '.join(consts)}, = _consts"
+        ns["_consts"] = tuple(consts.values())
+        head = "c, ce, sa, sce"
+    src = _PATH_SRC.format(head=head, unpack=unpack, step="\n        ".join(step))
+    exec(compile(src, f"<prediction path {getattr(structure, 'kind', 'called')}>", "exec"), ns)  # noqa: S102
+    return ns["path"]
 
 
 def _finite_within(x: float, bound: float) -> bool:
