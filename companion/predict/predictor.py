@@ -45,10 +45,12 @@ Baselines, selectable and used as the fall-back while the model is not usable (d
 ``ctrv`` (constant turn rate and speed: the ground velocity vector rotating at the present yaw
 rate, today's ECDIS curved predictor). Both are closed form.
 
-The inner loop is scalar float math (no numpy); the identified model's step is the one
-definition of companion.ident.model, bound to float coefficients and called directly, so a 120 s
-prediction at h = 0.2 s (600 steps) takes about 1.3 ms (bench/bench_predict.py, a loaded 2-core
-machine).
+The inner loop is scalar float math (no numpy), one text (``_PATH_SRC``) with two instances:
+any ``PredictionModel``'s steps called, or the identified model's float step (the one
+definition of companion.ident.model) inlined with its coefficients as locals
+(``inline_step``: the same float operations, bit for bit, without two calls per step), so a
+120 s prediction at h = 0.2 s (600 steps) takes about 1.0 ms (bench/budget.py, a loaded 2-core
+machine; 1.14 ms with the steps called).
 """
 
 from __future__ import annotations
