@@ -355,7 +355,9 @@ class MisoBank:
         Pphi = np.matmul(P, Phi[:, :, None])[:, :, 0]
         r = np.matmul(Phi[:, None, :], Pphi[:, :, None])[:, 0, 0]
         e = y - np.matmul(Phi[:, None, :], theta[:, :, None])[:, 0, 0]
-        if not (np.isfinite(e).all() and np.isfinite(r).all() and r.min() >= _R_SMALL):
+        # any non-finite e or r makes the sum non-finite (a finite sum that overflows only
+        # sends the point through the members' own updates, which end where the stack would)
+        if not (math.isfinite(float(e.sum()) + float(r.sum())) and r.min() >= _R_SMALL):
             for est, yi in zip(ests, ys):
                 est.update(x[: est.n_base], yi)
             return

@@ -911,10 +911,12 @@ class Identifier:
             for c in (self._iphi, self._iv if self.outputs[i] == "v" else -1):
                 if c >= 0:
                     a[c] = -k * math.copysign(1.0, th[c])
-            excess, Pa = float(a @ th), P @ a
-            den = float(a @ Pa)
-            if excess > 0.0 and den > 0.0:
-                th -= Pa * (excess / den)
+            excess = float(a @ th)
+            if excess > 0.0:          # the bound holds mostly: P a only when it does not
+                Pa = P @ a
+                den = float(a @ Pa)
+                if den > 0.0:
+                    th -= Pa * (excess / den)
 
     def _project_surge(self) -> None:
         """The hull's resistance only ever takes speed away (``dissipative``): the surge's u and
@@ -1040,10 +1042,11 @@ class Identifier:
 
     def _track_convergence(self) -> None:
         cfg = self.cfg
-        lam = self._eigs(self._lateral_params()[0])
+        params = self._lateral_params()
+        lam = self._eigs(params[0])
         finite = bool(np.all(np.isfinite(lam)))
         self._conv.add(self.t_s, lam, self.n_updates * cfg.h_s, cfg.h_s)
-        self._max_growth = self._local_growth() if finite else math.inf
+        self._max_growth = self._local_growth(params) if finite else math.inf
         self._update_usable(finite)
         # A published model whose mode about the present state grows too fast for one skill
         # check interval is cleared through the latch (held off for the dwell), not gated
@@ -1056,13 +1059,13 @@ class Identifier:
         else:
             self._growing_since = math.nan
 
-    def _local_growth(self) -> float:
+    def _local_growth(self, params: tuple | None = None) -> float:
         """Largest real part (1/s) of the model linearised about the present state: A' plus the
         nonlinear terms' Jacobian N' dt/dx' (numerical). Without terms it is the eigenvalue of
         the linear model; with them the linear part alone (the linearisation about straight
         running) may be unstable while the model is stable where the ship is."""
         cfg = self.cfg
-        A_p, *_, N_p = self._lateral_params()
+        A_p, *_, N_p = params if params is not None else self._lateral_params()
         U = cfg.u0_mps
         if self.terms and self._prev is not None:
             U, x = self._prev.U_mps, dict(zip(self.states, self._prev.x))

@@ -123,10 +123,26 @@ def real_logm(M: np.ndarray) -> np.ndarray:
     return (2.0 * 2.0 ** k) * L
 
 
+try:  # numpy's eigvals kernel without the wrapper's checks (the convergence tracker runs it at 1 Hz)
+    from numpy.linalg import _umath_linalg
+
+    def _eigvals(F: np.ndarray) -> np.ndarray:
+        """The eigenvalues of real F as complex, those of ``np.linalg.eigvals(F).astype(complex)``
+        (the same LAPACK kernel); a non-finite result goes through numpy, which raises as before."""
+        w = _umath_linalg.eigvals(F, signature="d->D") if F.dtype == np.float64 and F.ndim == 2 else None
+        if w is None or not np.isfinite(w).all():
+            return np.linalg.eigvals(F).astype(complex)
+        # numpy returns real eigenvalues as real: their imaginary parts become +0 (never -0)
+        return w if w.imag.any() else w.real.astype(complex)
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    def _eigvals(F: np.ndarray) -> np.ndarray:
+        return np.linalg.eigvals(F).astype(complex)
+
+
 def discrete_eigenvalues(F: np.ndarray, tau: float, U_mps: float, L_m: float, mu=None) -> np.ndarray:
     """Continuous dimensional eigenvalues log(mu)/tau * U/L of discrete F (eq. 4.10), sorted
     (``mu``: the eigenvalues of F if already known)."""
-    mu = (np.linalg.eigvals(F) if mu is None else np.asarray(mu)).astype(complex)
+    mu = _eigvals(F) if mu is None else np.asarray(mu).astype(complex)
     mu[mu == 0] = 1e-300
     return np.sort_complex(np.log(mu) / tau * (U_mps / L_m))
 

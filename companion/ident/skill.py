@@ -332,11 +332,12 @@ class ConvergenceTracker:
         ok = bool(np.all(np.isfinite(eig))) and len(h) > 1 \
             and h[-1][0] - h[0][0] >= self.window_s - h_s - 1e-9 and updated_s >= self.min_s
         if ok:
-            scale = np.maximum(np.abs(eig), 1e-6)
-            for _, old in h:
-                if old.shape != eig.shape or np.max(np.abs(old - eig) / scale) > self.tol:
-                    ok = False
-                    break
+            olds = [old for _, old in h]
+            if any(old.shape != eig.shape for old in olds):
+                ok = False
+            else:   # every window entry at once: each row's largest relative change (nan stays nan)
+                scale = np.maximum(np.abs(eig), 1e-6)
+                ok = not bool((np.max(np.abs(np.array(olds) - eig) / scale, axis=1) > self.tol).any())
         if ok and not self.converged:
             self.since_s = t_s
         self.converged = ok
