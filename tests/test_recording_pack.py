@@ -1,9 +1,13 @@
 """The tlog's TUNNEL records (companion.io.recording.pack_tunnel) are byte for byte what
-pymavlink's own ``MAVLink_tunnel_message.pack`` makes, and pymavlink reads them back."""
+pymavlink's own ``MAVLink_tunnel_message.pack`` makes, and pymavlink reads them back; the
+replay's reader of them (``unpack_tunnel``) takes exactly the packets pymavlink's ``decode``
+takes, with its fields."""
 
 from __future__ import annotations
 
 import random
+
+import pytest
 
 from companion.core.mav import COMPANION_COMPID, make_mav, mavlink, setup_signing
 from companion.formats.tlog import TlogReader
@@ -14,6 +18,7 @@ from companion.io.recording import (
     Recorder,
     pack_tunnel,
     tunnel_nmea_messages,
+    unpack_tunnel,
 )
 
 
@@ -75,3 +80,54 @@ def test_recorded_nmea_lines_read_back_whole_with_their_source(tmp_path):
             part = b""
     assert got == [(k % 3, ln.rstrip(b"\r\n")) for k, ln in enumerate(lines)]
     assert recs[-1][1].payload_type == TUNNEL_TICK
+
+
+def _pymavlink_fields(pkt: bytes):
+    """What the replay took from pymavlink's decode of a packet: (payload_type, target
+    component, payload[:payload_length]) of one of our TUNNELs, "other" for another message
+    or payload type, "error" when decode raises."""
+    try:
+        m = make_mav(255, 0).decode(bytearray(pkt))
+    except Exception:  # noqa: BLE001 - pymavlink's MAVError and struct errors alike
+        return "error"
+    if m.get_type() != "TUNNEL" or m.payload_type not in (TUNNEL_NMEA, TUNNEL_NMEA_CONT, TUNNEL_TICK):
+        return "other"
+    return m.payload_type, m.target_component, bytes(m.payload[:m.payload_length])
+
+
+def _mine(pkt: bytes):
+    try:
+        got = unpack_tunnel(bytearray(pkt))
+    except IndexError:   # shorter than a header: the tlog reader never passes such a packet
+        return "error"
+    return "other-or-error" if got is None else got
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_unpack_tunnel_takes_what_pymavlink_decodes_and_nothing_else(signed):
+    rng = random.Random(5)
+    mav = make_mav(3, COMPANION_COMPID)
+    if signed:   # a signed tlog: pymavlink without the key reads it unchecked, and so do we
+        setup_signing(mav, bytes(range(32)))
+    pkts = []
+    for line in _lines():
+        pkts += [m.pack(mav) for m in tunnel_nmea_messages(line, rng.randrange(256))]
+    pkts.append(mavlink.MAVLink_tunnel_message(0, 0, TUNNEL_TICK, 0, [0] * 128).pack(mav))
+    pkts.append(mavlink.MAVLink_tunnel_message(1, 2, 7, 3, [1, 2, 3] + [0] * 125).pack(mav))  # not ours
+    pkts.append(mavlink.MAVLink_tunnel_message(0, 1, TUNNEL_NMEA, 200, [65] * 128).pack(mav))  # length > 128
+    pkts.append(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav))
+    bad = []
+    for pkt in pkts[:60]:   # corrupted: a flipped bit anywhere, a cut-off or a longer packet
+        k = rng.randrange(len(pkt))
+        bad.append(pkt[:k] + bytes([pkt[k] ^ (1 << rng.randrange(8))]) + pkt[k + 1:])
+        bad.append(pkt[:-1])
+        bad.append(pkt + b"x")
+    n_ours = 0
+    for pkt in pkts + bad:
+        ref, got = _pymavlink_fields(pkt), _mine(pkt)
+        if isinstance(ref, tuple):
+            n_ours += 1
+            assert got == ref
+        else:
+            assert got in ("other-or-error", ref)
+    assert n_ours > len(pkts) - 5

@@ -76,6 +76,34 @@ def pack_tunnel(mav, payload_type: int, target_component: int, data: bytes) -> b
     return body + _CRC.pack(mavlink.x25crc(body[1:] + _TUNNEL_CRC_EXTRA).crc)
 
 
+
+_TUNNEL_ID = bytes([_TUNNEL.id & 0xFF, (_TUNNEL.id >> 8) & 0xFF, _TUNNEL.id >> 16])
+_OURS = (TUNNEL_NMEA, TUNNEL_NMEA_CONT, TUNNEL_TICK)
+
+
+def unpack_tunnel(packet: bytearray) -> tuple[int, int, bytes] | None:
+    """(payload_type, target_component, data) of a MAVLink 2 TUNNEL packet carrying NMEA or a
+    tick (``_OURS``) with a good CRC: what pymavlink's ``decode`` gives for it (the same length
+    and CRC checks, the payload's dropped trailing zeros restored, ``payload[:payload_length]``),
+    without building its message object; half the records of a replayed tlog are these. None
+    for anything else (another message, another payload type, a bad CRC): the caller decodes
+    it with pymavlink, which raises or returns the message as before."""
+    if packet[0] != 0xFD or packet[7:10] != _TUNNEL_ID:
+        return None
+    n = packet[1]
+    end = 10 + n
+    if len(packet) != end + 2 + (13 if packet[2] & 1 else 0):
+        return None
+    if mavlink.x25crc(bytes(packet[1:end]) + _TUNNEL_CRC_EXTRA).crc != packet[end] | packet[end + 1] << 8:
+        return None
+    body = bytes(packet[10:end]).ljust(_TUNNEL_FIELDS.size, b"\0")
+    ptype, _, comp, length = _TUNNEL_FIELDS.unpack_from(body)
+    if ptype not in _OURS:
+        return None
+    length = min(length, 128)   # pymavlink's payload is 128 bytes
+    return ptype, comp, bytes(packet[10 + _TUNNEL_FIELDS.size: end])[:length].ljust(length, b"\0")
+
+
 class OutputGuard:
     """One output file that may fail (full disk, I/O error, device gone): a failed write
     pauses this output alone, said once as a warning; it is retried every ``retry_s`` (input

@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 from companion.formats.nmea_log import parse_logged_line
 from companion.formats.nmea_time import ddmmyy_unix_s, hms_s, ymd_unix_s
-from companion.io.recording import TUNNEL_NMEA, TUNNEL_NMEA_CONT, TUNNEL_TICK
+from companion.io.recording import TUNNEL_NMEA, TUNNEL_TICK, unpack_tunnel
 
 
 class Record(NamedTuple):
@@ -50,33 +50,40 @@ class ReplayError(ValueError):
 # -- tlog -------------------------------------------------------------------------------------
 def iter_tlog(path: str | Path, stats: dict | None = None) -> Iterator[Record]:
     """Records of a tlog, streamed (companion.formats.tlog.TlogReader: the file is never read
-    whole) and decoded by pymavlink's MAVLink parser. NMEA lines carried as TUNNEL
-    (companion.io.recording) come out as ``nmea`` records; corrupt bytes are skipped by the
+    whole) and decoded by pymavlink's MAVLink parser. NMEA lines and ticks carried as TUNNEL
+    (companion.io.recording; read by ``unpack_tunnel``, pymavlink's checks without its message
+    object) come out as ``nmea`` and ``tick`` records; corrupt bytes are skipped by the
     reader's resync and counted in ``stats['tlog_bad']`` (the file's bytes not in a good
     record). A message carries its record's stamp and link as pymavlink's ``mavlogfile``
     gives them (``msg._timestamp`` in s, ``msg._link``)."""
     from companion.core.mav import make_mav
     from companion.formats.tlog import TlogReader
 
-    mav = make_mav(255, 0)
+    mav_decode = make_mav(255, 0).decode
+
+    def decode(packet: bytearray):   # our TUNNEL records without pymavlink's message object
+        tun = unpack_tunnel(packet)
+        return tun if tun is not None else mav_decode(packet)
+
     pending = b""
     with open(path, "rb") as fh:
-        reader = TlogReader(fh, mav.decode)
+        reader = TlogReader(fh, decode)
         try:
             for usec, m in reader:
                 t = (usec & ~3) / 1e6
+                if type(m) is tuple:   # (payload_type, target_component, data)
+                    ptype, comp, data = m
+                    if ptype == TUNNEL_TICK:
+                        yield Record(t, "tick", None, "")
+                        continue
+                    pending += data
+                    if ptype == TUNNEL_NMEA:
+                        yield Record(t, "nmea", pending.decode("ascii", "replace"), f"nmea{comp}")
+                        pending = b""
+                    continue
                 m._timestamp = usec * 1.0e-6
                 m._link = usec & 3
-                typ = m.get_type()
-                if typ == "TUNNEL" and m.payload_type == TUNNEL_TICK:
-                    yield Record(t, "tick", None, "")
-                elif typ == "TUNNEL" and m.payload_type in (TUNNEL_NMEA, TUNNEL_NMEA_CONT):
-                    pending += bytes(m.payload[:m.payload_length])
-                    if m.payload_type == TUNNEL_NMEA:
-                        yield Record(t, "nmea", pending.decode("ascii", "replace"), f"nmea{m.target_component}")
-                        pending = b""
-                else:
-                    yield Record(t, "mavlink", m, "mav")
+                yield Record(t, "mavlink", m, "mav")
         finally:
             if stats is not None:
                 stats["tlog_bad"] = stats.get("tlog_bad", 0) + reader.bad_bytes
