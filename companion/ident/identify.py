@@ -405,6 +405,9 @@ class _Sample(NamedTuple):
 # is drifting sideways at full speed, |r'| = 4 a turning radius of L/4, |phi| 75 deg.
 _ABSURD = {"v": 1.0, "p": 50.0, "r": 4.0, "phi": 1.3}
 _NUMERIC = (ArithmeticError, ValueError, np.linalg.LinAlgError)
+# running straight for the slow bias's sides: a heading change below 2.5 deg per L/U0 (the
+# current estimator's straight-running gate, companion.filter.current)
+_STRAIGHT_R_PRIME = math.radians(2.5)
 
 
 class SlowBias:
@@ -413,45 +416,66 @@ class SlowBias:
     is identified with the fast terms' memory, so over part of a manoeuvre it also takes up the
     nonlinear hull's misfit, and the ratio e0 / B amplifies that wherever the rudder gain B is
     small or changing. A sensor bias is constant over a voyage: here every regression step's
-    rows enter one exponentially weighted least-squares problem with the longer memory
+    rows enter an exponentially weighted least-squares problem with the longer memory
     ``memory_steps`` (normal equations ``N = mu N + M'M``, ``c = mu c + M'e0``, M = -[B A_phi]),
     so an instant counts with its rudder gain squared (a poorly determined small gain counts
-    little) and the misfit of the turns to either side averages out. Rows without roll leave
-    the roll column zero; the roll bias is solved for only while the roll column is
-    determined."""
+    little). The misfit of a symmetric hull turning to port is that of the turn to starboard
+    with the sign changed, so it averages out only if both sides weigh alike: the rows go
+    into one problem per side of the turn (``side`` +1 / -1; 0, running straight, half into
+    each), and the two are added each scaled by its own rudder-gain weight (at least
+    ``min_share`` of both), so a helm held to one side for a while does not tip the bias
+    toward that side's misfit (the containership's random helm without a roll sensor: the
+    heel the sway-yaw model does not see). Rows without roll leave the roll column zero; the
+    roll bias is solved for only while the roll column is determined."""
 
-    def __init__(self, memory_steps: float) -> None:
+    def __init__(self, memory_steps: float, min_share: float = 0.1) -> None:
         self.mu = 1.0 - 1.0 / memory_steps if memory_steps > 1.0 else 0.0
+        self.min_share = min_share
         self.reset()
 
     def reset(self) -> None:
         """Forget every step (the memory stays)."""
-        self.n00 = self.n01 = self.n11 = self.c0 = self.c1 = 0.0
+        # per side (port, starboard): [n00, n01, n11, c0, c1]
+        self.sums = [[0.0] * 5, [0.0] * 5]
         self.n = 0
 
-    def add(self, B: list[float], A_phi: list[float], e0: list[float]) -> None:
-        """One step's rows (rudder gain, roll coefficient or 0, bias term)."""
-        mu = self.mu
-        n00, n01, n11, c0, c1 = mu * self.n00, mu * self.n01, mu * self.n11, mu * self.c0, mu * self.c1
+    def add(self, B: list[float], A_phi: list[float], e0: list[float], side: int = 0) -> None:
+        """One step's rows (rudder gain, roll coefficient or 0, bias term) on ``side`` of the
+        turn (+1 starboard, -1 port, 0 straight)."""
+        n00 = n01 = n11 = c0 = c1 = 0.0
         for b, a, e in zip(B, A_phi, e0):
             n00 += b * b
             n01 += b * a
             n11 += a * a
             c0 -= b * e
             c1 -= a * e
-        if math.isfinite(n00 + n01 + n11 + c0 + c1):
-            self.n00, self.n01, self.n11, self.c0, self.c1 = n00, n01, n11, c0, c1
-            self.n += 1
+        if not math.isfinite(n00 + n01 + n11 + c0 + c1):
+            return
+        row = (n00, n01, n11, c0, c1)
+        share = (0.5, 0.5) if side == 0 else ((1.0, 0.0) if side < 0 else (0.0, 1.0))
+        mu = self.mu
+        self.sums = [[mu * x + w * r for x, r in zip(acc, row)] for acc, w in zip(self.sums, share)]
+        self.n += 1
 
     def solve(self) -> tuple[float, float]:
         """(delta_bias_rad, phi_bias_rad); nan where not determined."""
-        n00, n01, n11 = self.n00, self.n01, self.n11
-        if not n00 > 0.0:
+        (p00, *_), (s00, *_) = self.sums
+        tot = p00 + s00
+        if not tot > 0.0:
             return math.nan, math.nan
+        floor = self.min_share * tot
+        n00 = n01 = n11 = c0 = c1 = 0.0
+        for acc in self.sums:
+            w = 1.0 / max(acc[0], floor)
+            n00 += w * acc[0]
+            n01 += w * acc[1]
+            n11 += w * acc[2]
+            c0 += w * acc[3]
+            c1 += w * acc[4]
         det = n00 * n11 - n01 * n01
         if n11 > 0.0 and det > 1e-9 * n00 * n11:
-            return (n11 * self.c0 - n01 * self.c1) / det, (n00 * self.c1 - n01 * self.c0) / det
-        return self.c0 / n00, math.nan
+            return (n11 * c0 - n01 * c1) / det, (n00 * c1 - n01 * c0) / det
+        return c0 / n00, math.nan
 
 
 class Identifier:
@@ -503,6 +527,10 @@ class Identifier:
         # the published biases' memory in steps; the fast rows join once past their own memory
         self._slow_bias = SlowBias(cfg.bias_memory_LU * T / cfg.h_s) if cfg.bias_memory_LU > 0 else None
         self._bias_from = int(round(cfg.forget_LU * T / cfg.h_s))
+        # the side of the turn the slow bias files a step under: r' = r L / U low-passed with
+        # the bias terms' own memory (forget_LU), straight within _STRAIGHT_R_PRIME
+        self._r_turn = 0.0
+        self._r_turn_a = min(1.0, cfg.h_s / (cfg.forget_LU * T))
         self._iphi = self.states.index("phi") if "phi" in self.states else -1
         self._iv = self.states.index("v") if "v" in self.states else -1
         self._shelf: dict[str, tuple[Structure, list[MisoEstimator]]] = {}   # rows of structures left
@@ -704,7 +732,7 @@ class Identifier:
         keep = {k: getattr(self, k) for k in ("n_states", "n_invalid", "n_gaps", "n_absurd", "n_numeric",
                                                "n_rejected", "n_restructures", "not_saveable",
                                                "warm_start", "t_s", "roll_excitation", "_latch",
-                                               "n_updates", "n_ref_learned", "_slow_bias",
+                                               "n_updates", "n_ref_learned", "_slow_bias", "_r_turn",
                                                "richest_surge", "surge_reason", "_surge_want",
                                                "_surge_want_since", "_surge_shelf")}
         old_structure, old_est = self.structure, self.est
@@ -788,6 +816,7 @@ class Identifier:
             self._prev = None
             self._clear_windows()
             return False
+        self._r_turn += self._r_turn_a * (xs["r"] - self._r_turn)
         if not self.n_ref_learned and self.surge_est is not None and state.ok("n_abs_n_rpm2") \
                 and math.isfinite(state.n_abs_n_rpm2) and abs(state.n_abs_n_rpm2) > 0.0:
             self._learn_n_ref(math.sqrt(abs(state.n_abs_n_rpm2)))
@@ -944,7 +973,8 @@ class Identifier:
                 A.append(float(th[ip]) if ip >= 0 else 0.0)
                 E.append(float(th[j]))
         if B:
-            self._slow_bias.add(B, A, E)
+            side = 0 if abs(self._r_turn) < _STRAIGHT_R_PRIME else (1 if self._r_turn > 0.0 else -1)
+            self._slow_bias.add(B, A, E, side)
 
     def _lateral_params(self):
         """(A_p, B_p, e0_p, C, eps, N_p) from the estimators (layout [states, delta, terms, 1])."""
