@@ -22,7 +22,10 @@ autopilot's steering servo) is turned into an angle by a steering-gear model.
 Any ship (docs/design.md sec. 3b): the process noise, rate validity, speed thresholds and the
 steering-gear figures follow the ship's L and U0 (``SCALED``, ``PreFilterConfig.resolved``);
 measurement noise figures are the sensors' own and act as floors, the actual noise being
-learned from the innovations (``_Chain.update``).
+learned from the innovations (``_Chain.update``). The roll's process noise further follows
+the roll the ship shows, and its sensor noise is learned from the readings' scatter
+(``_Chain._follow_amplitude``, ``_scatter_var``): a stiff hull rolling a tenth of the
+containership's got the containership's roll scaled by T^-5.
 
 Time: ``add(m)`` only validates and buffers; ``poll(t_now_s)`` processes buffered
 measurements in time order up to each grid instant k*h and emits the state there, for every
@@ -87,6 +90,8 @@ SCALED: ScaledTable = {
     # steps per L/U0, so every per-step figure downstream (forgetting factors, ELS noise terms,
     # integration windows in steps) has the same memory in L/U0 on every ship
     "rate_hz": (_T0 / 0.2, 0, 1),
+    # memory of the roll amplitude the roll process noise follows: 2 L/U0
+    "roll_amp_memory_s": (2.0, 0, -1),
 }
 # the derived estimator rate stays within what a pre-filter on live sensor data can use
 RATE_HZ_DERIVED = (1.0, 100.0)
@@ -209,6 +214,13 @@ class PreFilterConfig:
     # the angle / rate / speed noise figures above are floors: each filter learns the actual
     # measurement noise from its innovations over about this many updates (0 = fixed figures)
     noise_adapt_updates: int = 20
+    # Roll: its process noise follows the roll the ship shows (``_Chain._follow_amplitude``):
+    # the roll PSD below is stated for a roll of this RMS (deg; the containership's zig-zags
+    # and turns roll 2-3 deg RMS), and scaled by (roll RMS seen / this)^2, at most 1, over
+    # ``roll_amp_memory_s``; the roll sensor's noise is then learned from its readings'
+    # scatter. 0 = the PSD as stated and the noise from the innovations.
+    roll_psd_amplitude_deg: float = 2.0
+    roll_amp_memory_s: float | None = None     # None = from [ship]: 2 L/U0
     # process noise: spectral densities of the white jerk / acceleration driving each filter;
     # None = from [ship] (SCALED)
     heading_jerk_psd: float | None = None      # (rad/s^3)^2 s; containership (0.02 deg)^2
@@ -267,9 +279,21 @@ class _Chain:
     clock, chi2 gating and optional angle wrap of state 0."""
 
     def __init__(self, order: int, psd: float, init_var: tuple[float, ...], gate_prob: float,
-                 angle: bool = False, adapt_updates: int = 0) -> None:
+                 angle: bool = False, adapt_updates: int = 0, amp_ref: float = 0.0,
+                 amp_memory_s: float = 0.0) -> None:
         self.order = order
         self.psd = psd
+        # process noise following the motion (``_follow_amplitude``): Q = q_scale x the PSD's
+        # Q; the measurement noise then comes from the readings' own scatter (``_scatter_var``)
+        self.amp_ref, self.amp_memory_s = amp_ref, amp_memory_s
+        self.follows = amp_ref > 0.0 and amp_memory_s > 0.0 and adapt_updates > 0
+        self.q_scale = 1.0
+        self._ms = 0.0                   # peak-held mean square of state 0's readings
+        self._t_init = self._t_ms = math.inf   # when the filter was (re)initialised, _ms updated
+        self._q_nis = 1.0                # the scale the innovations ask for (``_adapt_q_nis``)
+        self._r_scatter = 0.0            # state 0's noise variance from its readings' scatter
+        self._last_z: list[list[tuple[float, float]]] = [[] for _ in range(order)]
+        self._n_scatter = [0] * order
         self.angle = angle
         self.init_var = init_var
         self.kf = _KfState(order)
@@ -316,6 +340,10 @@ class _Chain:
         self.reject_since = [None] * self.order
         self._r_seen = [0.0] * self.order
         self.r_scale = [1.0] * self.order
+        self._last_z = [[] for _ in range(self.order)]
+        self._n_scatter = [0] * self.order
+        self.q_scale, self._ms, self._t_init, self._t_ms, self._q_nis = 1.0, 0.0, t, t, 1.0
+        self._r_scatter = 0.0
 
     def restart_state(self, t: float, i: int, z: float, var: float) -> None:
         """Another sensor took over state i (its own bias): restart that state on it."""
@@ -329,12 +357,65 @@ class _Chain:
         self.reject_since[i] = None
         self._r_seen[i] = 0.0
         self.r_scale[i] = 1.0
+        self._last_z[i] = []
+        self._n_scatter[i] = 0
 
     def predict_to(self, t: float) -> None:
         dt = t - self.t
         if dt > 0.0:
-            _kf_predict(self.kf, *self._FQ(dt))
+            F, Q = self._FQ(dt)
+            _kf_predict(self.kf, F, Q * self.q_scale if self.q_scale != 1.0 else Q)
             self.t = t
+
+    def _scatter_var(self, i: int, t: float, z: float) -> float:
+        """Measurement noise of state i from the measurements alone (a difference-based
+        variance estimate, Rice 1984, Gasser et al. 1986): the middle of three samples less
+        the straight line through the outer two, e = z1 - (w0 z0 + w2 z2), has variance
+        R (1 + w0^2 + w2^2) plus the signal's curvature term (phi'' h1 h2 / 2), which is small
+        when the sensor samples the motion finely. NaN until three samples are in."""
+        last = self._last_z[i]
+        last.append((t, z))
+        if len(last) > 3:
+            del last[0]
+        if len(last) < 3:
+            return NAN
+        (t0, z0), (t1, z1), (t2, z2) = last
+        if not t0 < t1 < t2:
+            return NAN
+        w0 = (t2 - t1) / (t2 - t0)
+        w2 = 1.0 - w0
+        e = z1 - (w0 * z0 + w2 * z2)
+        if self.angle and i == 0:
+            e = wrap_pi(e)
+        return e * e / (1.0 + w0 * w0 + w2 * w2)
+
+    def _follow_amplitude(self, t: float, z: float) -> None:
+        """The process noise follows the motion the readings show: a white jerk that moves
+        an angle by A over the time scale T has a PSD ~ A^2 / T^5, so the PSD (stated for a
+        motion of RMS ``amp_ref``, the containership's roll) is scaled by the mean square of
+        the readings over ``amp_memory_s`` (peak-held: a rising motion raises it at once)
+        over ``amp_ref^2``, at most 1 and at least the sensor's noise over ``amp_ref^2``;
+        the PSD as stated until the readings have been seen for that memory (and their noise
+        learned), and while a rate sensor measures the rate itself (the filter's rate is then
+        not the angles' differences). Never below what the innovations ask for (``_q_nis``): readings the white
+        jerk cannot reconcile at that level (a roll rate that is a body rate, not the roll
+        angle's derivative, on a pitched hull turning fast) raise it back toward the PSD."""
+        dt = t - self._t_ms
+        decay = math.exp(-dt / self.amp_memory_s) if math.isfinite(dt) and dt > 0.0 else 1.0
+        self._ms, self._t_ms = max(z * z, self._ms * decay), t
+        if t - self._t_init < self.amp_memory_s or t - self.t_obs[1] < self.amp_memory_s:
+            self.q_scale = 1.0      # not seen long enough, or a rate sensor measures the rate
+            return
+        floor = self._r_scatter
+        self.q_scale = min(1.0, max(self._ms / (self.amp_ref * self.amp_ref), floor / (self.amp_ref * self.amp_ref),
+                                    self._q_nis))
+
+    def _adapt_q_nis(self, nis: float) -> None:
+        """The process-noise scale the innovations ask for (covariance matching, Mehra 1972):
+        E[y^2 / S] = 1 when Q matches what the readings do, below when Q is larger, above
+        when the filter cannot follow them; followed in the log domain over ~5 updates, each
+        NIS clipped at 5 (one glitch raises it by at most exp(0.8)), within [1e-8, 1]."""
+        self._q_nis = min(1.0, max(1e-8, self._q_nis * math.exp((min(nis, 5.0) - 1.0) / 5.0)))
 
     def update(self, t: float, i: int, z: float, var: float, gate_reset_s: float,
                reinit_after_s: float, switched: bool = False) -> str:
@@ -361,7 +442,27 @@ class _Chain:
         if self.angle and i == 0:
             y = wrap_pi(y)
         s = self.kf.P[i, i] + var
-        if self._adapt > 0.0:
+        if self.follows:
+            self._adapt_q_nis(y * y / s)
+        # angle readings alone, seen for amp_memory_s (no rate sensor on this chain then)
+        scatter = self.follows and i == 0 and t - self._t_init >= self.amp_memory_s \
+            and t - self.t_obs[1] >= self.amp_memory_s
+        if self.follows and i == 0:
+            # the angle's R from its readings' scatter (innovation-free), once they have been
+            # seen for amp_memory_s, and Q from the motion they show; before, and with a rate
+            # sensor, R is learned from the innovations as on the other chains (below: a body
+            # rate's difference from the angle's derivative is taken up there too)
+            sv = self._scatter_var(i, t, z)
+            if math.isfinite(sv):
+                # a plain mean over the first samples, then the running one
+                self._n_scatter[i] += 1
+                a = max(self._adapt, 1.0 / self._n_scatter[i])
+                self._r_scatter += a * (min(sv, self._gate * s) - self._r_scatter)
+            if scatter:
+                self._r_seen[i] = self._r_scatter
+                self.r_scale[i] = max(1.0, self._r_seen[i] / var0)
+            self._follow_amplitude(t, z)
+        if not scatter and self._adapt > 0.0:
             excess = min(y * y, self._gate * s) - self.kf.P[i, i]
             self._r_seen[i] += self._adapt * (excess - self._r_seen[i])
             self.r_scale[i] = max(1.0, self._r_seen[i] / var0)
@@ -390,7 +491,7 @@ class _Chain:
         xs = F @ x
         if not variances:
             return xs.tolist(), []
-        P = F @ self.kf.P @ F.T + Q
+        P = F @ self.kf.P @ F.T + Q * self.q_scale
         return xs.tolist(), P.diagonal().tolist()
 
     # filterpy's KalmanFilter.update with H = e_i, one scalar measurement, written out: the same
@@ -605,7 +706,8 @@ class PreFilter:
         n = c.noise_adapt_updates
         self.heading = _Chain(3, c.heading_jerk_psd, (10.0, (5 * DEG) ** 2, (1 * DEG) ** 2), c.gate_prob,
                               angle=True, adapt_updates=n)
-        self.roll = _Chain(3, c.roll_jerk_psd, (1.0, (5 * DEG) ** 2, (5 * DEG) ** 2), c.gate_prob, adapt_updates=n)
+        self.roll = _Chain(3, c.roll_jerk_psd, (1.0, (5 * DEG) ** 2, (5 * DEG) ** 2), c.gate_prob, adapt_updates=n,
+                           amp_ref=c.roll_psd_amplitude_deg * DEG, amp_memory_s=c.roll_amp_memory_s or 0.0)
         self.u = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob, adapt_updates=n)
         self.v = _Chain(2, c.speed_accdot_psd, (100.0, 0.01), c.gate_prob, adapt_updates=n)
         self.pos = _CV2D(c)
@@ -987,6 +1089,12 @@ class PreFilter:
         self._gear[i] = (g, d)
         return d
 
+    @property
+    def roll_noise_rad(self) -> float:
+        """The roll sensor's noise as learned from its readings (>= ``roll_std_rad``, the
+        floor; ``status()["roll_noise_deg"]``)."""
+        return self.cfg.roll_std_rad * math.sqrt(self.roll.r_scale[0])
+
     # -- status ------------------------------------------------------------------------------
     def status(self) -> dict:
         return {
@@ -1001,6 +1109,7 @@ class PreFilter:
             "rate": self.rate_note or ("learning the sensors' rates" if self.sensor_rates is not None
                                        else f"estimator {1.0 / self.h_s:.3g} Hz"),
             "rudder": self.rudder_source,   # "sensor", "order" (steering-gear model) or "none"
+            "roll_noise_deg": round(math.degrees(self.roll_noise_rad), 4),   # as learned
             "steering": ("rudder" if self.rudder_seen else
                          "differential thrust" if "diff_thrust" in self._ever_valid else "none"),
         }
