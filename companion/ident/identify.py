@@ -410,6 +410,27 @@ _NUMERIC = (ArithmeticError, ValueError, np.linalg.LinAlgError)
 _STRAIGHT_R_PRIME = math.radians(2.5)
 
 
+class _Pending:
+    """A change of form the data ask for, taken once they have asked for it without a break
+    for a dwell (structure and surge form: hysteresis against a flickering sensor)."""
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        self.kind, self.since_s = "", math.nan
+
+    def due(self, kind: str, current: str, t_s: float, dwell_s: float) -> bool:
+        """Is ``kind`` (the form the data support now; ``current`` the one in use) due?"""
+        if kind == current:
+            self.clear()
+            return False
+        if kind != self.kind:
+            self.kind, self.since_s = kind, t_s
+            return False
+        return t_s - self.since_s >= dwell_s
+
+
 class SlowBias:
     """The published rudder and roll sensor biases on a slow time scale (docs/design.md sec. 5;
     Pollard 2003 sec. V.E.2). Each lateral row's bias term ``e0 = -(B delta_b + A_phi phi_b)``
@@ -503,11 +524,9 @@ class Identifier:
         # the surge form likewise: the configured one, or constant-shaft without shaft speed
         self.richest_surge = richest_surge or cfg.surge
         self.surge_reason = "configured" if cfg.surge == self.richest_surge else ""
-        self._surge_want = ""
-        self._surge_want_since = math.nan
+        self._surge_want = _Pending()
         self._surge_shelf: dict[str, MisoEstimator] = {}
-        self._want = ""
-        self._want_since = math.nan
+        self._want = _Pending()
         T = cfg.length_m / cfg.u0_mps
         self.roll_excitation = RollExcitation(cfg.roll_noise_rad, cfg.roll_on_snr, cfg.roll_off_snr,
                                               cfg.structure_switch_LU * T, cfg.usable_dwell_LU * T)
@@ -651,16 +670,10 @@ class Identifier:
         if not (state.ok("u_mps", "r_radps") and state.steering and math.isfinite(state.t_s)):
             return
         kind, why = self._supported(state)
-        if kind == self.cfg.model:
-            self._want = ""
-            return
-        if kind != self._want:
-            self._want, self._want_since = kind, state.t_s
-            return
         cfg = self.cfg
         # a structure that never had its inputs (no roll sensor fitted) is left after 1 L/U0
         wait = cfg.structure_switch_LU if self.n_updates else min(1.0, cfg.structure_switch_LU)
-        if state.t_s - self._want_since >= wait * cfg.length_m / cfg.u0_mps:
+        if self._want.due(kind, cfg.model, state.t_s, wait * cfg.length_m / cfg.u0_mps):
             self.restructure(kind, why)
 
     def _select_surge(self, state: ShipState) -> None:
@@ -672,15 +685,9 @@ class Identifier:
             return
         has_n = state.ok("n_abs_n_rpm2") and math.isfinite(state.n_abs_n_rpm2)
         kind = "nonlinear" if has_n else "constant_shaft"
-        if kind == self.cfg.surge:
-            self._surge_want = ""
-            return
-        if kind != self._surge_want:
-            self._surge_want, self._surge_want_since = kind, state.t_s
-            return
         cfg = self.cfg
         wait = cfg.structure_switch_LU if self.surge_est.n_updates else min(1.0, cfg.structure_switch_LU)
-        if state.t_s - self._surge_want_since >= wait * cfg.length_m / cfg.u0_mps:
+        if self._surge_want.due(kind, cfg.surge, state.t_s, wait * cfg.length_m / cfg.u0_mps):
             self._switch_surge(kind, "shaft speed measured" if has_n else "no shaft speed")
 
     def _switch_surge(self, kind: str, why: str) -> None:
@@ -712,7 +719,7 @@ class Identifier:
             if rec.surge is not None:
                 self._buf[i] = rec._replace(surge=None)
         self._n_div_seen = sum(e.n_divergences for e in self.est) + est.n_divergences
-        self._surge_want = ""
+        self._surge_want.clear()
         self.surge_reason = why
         self.n_restructures += 1
         self._cache = None
@@ -734,7 +741,7 @@ class Identifier:
                                                "warm_start", "t_s", "roll_excitation", "_latch",
                                                "n_updates", "n_ref_learned", "_slow_bias", "_r_turn",
                                                "richest_surge", "surge_reason", "_surge_want",
-                                               "_surge_want_since", "_surge_shelf")}
+                                               "_surge_shelf")}
         old_structure, old_est = self.structure, self.est
         shelf = dict(self._shelf)
         shelf[old_structure.kind] = (old_structure, old_est)
