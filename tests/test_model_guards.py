@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from companion.core.state import ShipState
@@ -78,6 +79,31 @@ def test_usability_latch_sets_at_most_once_per_dwell_and_clears_at_once():
     assert latch.on and latch.reason == "usable: path"
 
 
+def test_a_set_never_shown_is_retracted_without_holding_the_next_off():
+    """A set whose first publication was refused was never seen: retracted, it is not a change
+    and the dwell still runs from the set before (none here), so the next good checks set it."""
+    latch = UsabilityLatch(0.5, 1.0, dwell_s=250.0)
+    for t in (0.0, 10.0):
+        latch.judge(0.2, t)
+    assert latch.on and latch.n_changes == 1
+    latch.retract("model path diverged at +190 s")
+    assert not latch.on and latch.n_changes == 0 and "diverged" in latch.reason
+    latch.judge(0.2, 20.0)
+    assert not latch.on                  # the count restarted: two good checks again
+    latch.judge(0.2, 30.0)
+    assert latch.on and latch.n_changes == 1
+    # a retract after a shown set (at 30 s) and its clear keeps that set's dwell
+    latch.clear(40.0, "worse")
+    for t in (50.0, 60.0):
+        latch.judge(0.2, t)
+    assert latch.on is False and "held off" in latch.reason
+    for t in (280.0, 290.0):
+        latch.judge(0.2, t)
+    assert latch.on and latch.n_changes == 3
+    latch.retract("refused")
+    assert not latch.on and latch.set_s == 30.0 and latch.n_changes == 2
+
+
 @pytest.fixture(scope="module")
 def trained():
     sim = Simulator(SimConfig(rudder_limit_deg=20), get_scenario("zigzag10"))
@@ -134,6 +160,28 @@ def test_predictor_publishes_the_fallback_for_a_diverging_model(trained):
     assert pr.fault.startswith("model path diverged at +")
     ok = pr.predict(states[200], m)
     assert ok.model == "model" and pr.fault == ""
+
+
+def test_a_first_showing_is_held_to_the_tighter_yaw_rate_bound(trained):
+    """Predictor.predict(first_show=True) refuses a path whose yaw rate passes
+    first_show_r_factor x the envelope's bound, which the same path without it stays within."""
+    ident, states = trained
+    m = ident.snapshot()
+    pr = Predictor()
+    for s in states[:300]:
+        pr.observe(s)
+    s = states[300]
+    p = pr.predict(s, m)
+    assert p.model == "model"
+    hd = np.unwrap(np.radians([pt[3] for pt in p.path]))
+    dt = p.path[1][0] - p.path[0][0]
+    r_max = float(np.max(np.abs(np.diff(hd)))) / dt
+    _, _, r_lim = pr.envelope.bounds(s.phi_rad, math.hypot(s.u_mps, s.v_mps))
+    assert 0.05 * r_lim < r_max < 0.5 * r_lim          # turning, well inside the bound
+    pr.cfg = dataclasses.replace(pr.cfg, first_show_r_factor=0.8 * r_max / r_lim)
+    refused = pr.predict(s, m, first_show=True)
+    assert refused.model == "ctrv" and "yaw rate" in pr.fault
+    assert pr.predict(s, m).model == "model" and pr.fault == ""
 
 
 def test_absurd_states_are_refused_and_counted():

@@ -267,10 +267,11 @@ class Pipeline:
             self._next_pred = s.t_s + self._pred_period
             self.model = self.ident.snapshot()
             if can:
-                p = self._checked(self.predictor.predict(s, self.model, est), ev)
+                shown = self._model_said == "usable"
+                p = self._checked(self.predictor.predict(s, self.model, est, first_show=not shown), ev)
                 if self.predictor.fault and self.model.usable:
                     # the fall-back was published; the model is not usable, nor saved
-                    self.ident.reject(self.predictor.fault)
+                    self.ident.reject(self.predictor.fault, shown=shown)
                     self.model = self.ident.snapshot()
                 p = self.trust.publish(p, s, self.model, self.ident, est, self.predictor)
                 self.last_prediction = p

@@ -629,11 +629,17 @@ class Identifier:
         self.not_saveable = self.not_saveable or why
         self._cache = None
 
-    def reject(self, why: str) -> None:
+    def reject(self, why: str, shown: bool = True) -> None:
         """The predictor refused this model's path (it left the ship's envelope): not usable
-        (held off for the dwell time), never saved; a warm start that does this is dropped."""
+        (held off for the dwell time), never saved; a warm start that does this is dropped.
+        ``shown`` False: the user was never told this model was usable (the refused path was
+        its first publication since the set), so the set is retracted, not cleared
+        (companion.ident.skill.UsabilityLatch.retract)."""
         self.n_rejected += 1
-        self._latch.clear(self.t_s, why)
+        if shown:
+            self._latch.clear(self.t_s, why)
+        else:
+            self._latch.retract(why)
         self.not_saveable = self.not_saveable or why
         if self.warm_start.startswith("accepted") and self._judged == 0:
             self._drop_warm_start(why)

@@ -268,7 +268,7 @@ class UsabilityLatch:
         self.dwell_s = dwell_s
         self.on = False
         self.n_good = self.n_bad = 0
-        self.set_s = -math.inf
+        self.set_s = self._prev_set_s = -math.inf
         self.n_changes = 0
         self.reason = "not usable: no skill check yet"
 
@@ -302,9 +302,22 @@ class UsabilityLatch:
     def _set(self, on: bool, t_s: float, reason: str) -> None:
         self.on = on
         if on:
-            self.set_s = t_s         # the dwell runs from the last set
+            self._prev_set_s, self.set_s = self.set_s, t_s   # the dwell runs from the last set
         self.n_changes += 1
         self.reason = reason
+
+    def retract(self, why: str) -> None:
+        """Undo a set nobody saw (its first publication was refused, so the user was never told
+        it was usable): off again, and the dwell runs from the set before, so one young model's
+        refused path does not hold off the next good one for a whole dwell (KVLCC2 10/10
+        zig-zag and RPM change: published 78 -> 100 %, docs/design.md sec. 5). Not a change, nor a flap."""
+        if not self.on:
+            return
+        self.on = False
+        self.set_s = self._prev_set_s
+        self.n_changes -= 1
+        self.n_good = 0
+        self.reason = f"not usable: {why}"
 
     def clear(self, t_s: float = math.nan, why: str = "") -> None:
         if self.on:

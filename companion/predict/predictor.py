@@ -125,6 +125,8 @@ class PredictConfig:
                                           # may roll a ship further than it has yet gone)
     roll_bound_unseen_deg: float = 45.0   # ... before any roll has been seen
     speed_bound_factor: float = 1.5    # ... nor one faster than this x max(fastest seen, U0)
+    first_show_r_factor: float = 0.5   # a model's first path after it turns usable stays within
+                                       # this x the yaw-rate bound (probation, Predictor.predict)
 
     def __post_init__(self) -> None:
         r = self.resolved() if self.length_m > 0 and self.u0_mps > 0 else self
@@ -293,9 +295,14 @@ class Predictor:
 
     # ------------------------------------------------------------------ public
     def predict(self, state: ShipState, model: PredictionModel | None = None,
-                current: CurrentEstimate | None = None, predictor: str | None = None) -> Prediction:
+                current: CurrentEstimate | None = None, predictor: str | None = None,
+                first_show: bool = False) -> Prediction:
         """One prediction from ``state``. ``predictor`` overrides the configured one; the
-        model predictor falls back to ``cfg.fallback`` while ``model`` is missing or unusable."""
+        model predictor falls back to ``cfg.fallback`` while ``model`` is missing or unusable.
+        ``first_show``: the model's first path since it turned usable must stay within
+        ``first_show_r_factor`` x the yaw-rate bound (a young model whose path nears the
+        envelope is refused before the user sees it, not one publication later: the set is then
+        retracted instead of holding the next model off for a whole dwell)."""
         kind = predictor or self.cfg.predictor
         if kind not in PREDICTORS:
             raise ValueError(f"unknown predictor {kind!r}")
@@ -305,7 +312,7 @@ class Predictor:
         if kind == "model":
             self.fault = ""
             try:
-                p = self._predict_model(state, model, current)
+                p = self._predict_model(state, model, current, first_show)
             except (ArithmeticError, ValueError) as e:   # a model's own step may raise on any number
                 p, self.fault = None, f"model step failed ({type(e).__name__}: {e})"
             if p is not None:
@@ -384,7 +391,7 @@ class Predictor:
 
     # ------------------------------------------------------------------ model
     def _predict_model(self, state: ShipState, model: PredictionModel,
-                       current: CurrentEstimate | None) -> Prediction | None:
+                       current: CurrentEstimate | None, first_show: bool = False) -> Prediction | None:
         """The model path, or None (``fault`` says why) when it leaves the envelope."""
         c = self.cfg
         cur = self._current(current)
@@ -421,6 +428,8 @@ class Predictor:
         dsq = steer_sq if _finite_within(steer_sq, 40.0) else delta * delta / n_rud
         nabs = state.n_abs_n_rpm2 if math.isfinite(state.n_abs_n_rpm2) else 0.0
         roll_lim, speed_lim, r_lim = self.envelope.bounds(phi, math.hypot(u, v))
+        if first_show:
+            r_lim *= c.first_show_r_factor
         if not (abs(u) <= speed_lim and abs(v) <= speed_lim):
             self.n_bad_input += 1
             raise ValueError(f"start speed {math.hypot(u, v):.3g} m/s beyond the ship's envelope")
