@@ -15,7 +15,9 @@ from companion.core.units import DEG
 from companion.formats.truth import to_ship_state
 from companion.ident.identify import IdentConfig, Identifier
 from companion.ident.skill import UsabilityLatch
-from companion.predict.predictor import PredictConfig, Predictor, RudderLimitEstimator
+from companion.predict.corridor import CorridorConfig
+from companion.predict.predictor import Envelope, PredictConfig, Predictor, RudderLimitEstimator
+from companion.predict.trust import TrustStage
 from sim_bridge.sim.manoeuvres import get_scenario
 from sim_bridge.sim.simulator import SimConfig, Simulator
 
@@ -182,6 +184,39 @@ def test_a_first_showing_is_held_to_the_tighter_yaw_rate_bound(trained):
     refused = pr.predict(s, m, first_show=True)
     assert refused.model == "ctrv" and "yaw rate" in pr.fault
     assert pr.predict(s, m).model == "model" and pr.fault == ""
+
+
+def test_the_filter_start_transient_is_not_roll_seen():
+    """Envelope: roll states of the first roll_settle_LU x L/U0 (100 s here) are not counted."""
+    env = Envelope(PredictConfig(length_m=175.0, u0_mps=7.0))
+    for t, phi_deg in ((0.0, 0.1), (0.3, 1.3), (99.0, -0.9), (101.0, -0.2), (140.0, 0.15)):
+        env.observe(ShipState(t_s=t, phi_rad=phi_deg * DEG, valid=frozenset({"phi_rad"})))
+    assert env.max_roll_rad == pytest.approx(0.2 * DEG) and env.n_roll == 2
+    assert env.roll_credible(0.65) and not env.roll_credible(0.66)       # 2 x 0.2 + 0.25 deg
+    assert not Envelope(PredictConfig()).roll_credible(0.0)              # no roll seen: none published
+
+
+def test_a_max_roll_beyond_twice_the_roll_seen_is_withheld(trained):
+    """TrustStage.publish: the identified model's max roll is published while it stays within
+    roll_publish_factor x the largest roll the ship has shown (+ margin), and withheld (nan,
+    counted) beyond it, its path kept."""
+    ident, states = trained
+    m = ident.snapshot()
+    pr = Predictor()
+    for s in states[:700]:
+        pr.observe(s)
+    s = states[700]
+    settled = [x for x in states[:701] if x.t_s >= states[0].t_s + 4.0 * 175.0 / 7.0]
+    assert pr.envelope.max_roll_rad == pytest.approx(max(abs(x.phi_rad) for x in settled))
+    stage = TrustStage(CorridorConfig(enabled=False), pr.cfg, 175.0)
+    p = stage.publish(pr.predict(s, m), s, m, ident, None, pr)
+    roll = max(p.max_roll_port_deg, p.max_roll_stbd_deg)
+    assert p.model == "model" and 0.5 < roll <= 2.0 * math.degrees(pr.envelope.max_roll_rad) + 0.25
+    assert stage.n_roll_withheld == 0
+    pr.envelope.max_roll_rad = (roll - 0.3) / 2.0 * DEG        # the ship had rolled less
+    q = stage.publish(pr.predict(s, m), s, m, ident, None, pr)
+    assert math.isnan(q.max_roll_port_deg) and math.isnan(q.max_roll_stbd_deg) and stage.n_roll_withheld == 1
+    assert q.valid and q.path == p.path
 
 
 def test_absurd_states_are_refused_and_counted():

@@ -273,7 +273,11 @@ class Pipeline:
                     # the fall-back was published; the model is not usable, nor saved
                     self.ident.reject(self.predictor.fault, shown=shown)
                     self.model = self.ident.snapshot()
+                n_withheld = self.trust.n_roll_withheld
                 p = self.trust.publish(p, s, self.model, self.ident, est, self.predictor)
+                if self.trust.n_roll_withheld == 1 and n_withheld == 0:
+                    ev.append(StatusEvent(s.t_s, "PRED: max roll withheld: the model rolls beyond twice "
+                                                 "the roll seen (counted: roll_withheld)", False))
                 self.last_prediction = p
                 self.n_predictions += 1
                 ev.append(PredictionEvent(s.t_s, p))
@@ -330,7 +334,7 @@ class Pipeline:
         return {"prefilter": self.prefilter.status(), "nmea": dict(self.nmea.counts),
                 "states": self.n_states, "predictions": self.n_predictions,
                 "clock": self.clock.status(), "unclocked": self.unclocked,
-                "unsound_predictions": self.n_unsound, "model_poisoned": self.model_poisoned,
+                "unsound_predictions": self.n_unsound, "roll_withheld": self.trust.n_roll_withheld, "model_poisoned": self.model_poisoned,
                 "model": getattr(self.model, "status", "none"), "sway": self.sway_source,
                 "current": self.current.estimate}
 

@@ -124,6 +124,10 @@ class PredictConfig:
     roll_bound_margin_deg: float = 15.0   # ... and beyond it + this is not published (held orders
                                           # may roll a ship further than it has yet gone)
     roll_bound_unseen_deg: float = 45.0   # ... before any roll has been seen
+    roll_settle_LU: float = 4.0        # roll states of the first 4 L/U0 are the pre-filter settling
+                                       # (its roll noise is learned after 2 L/U0): not "seen"
+    roll_publish_factor: float = 2.0   # a model's max roll beyond this x the largest roll seen ...
+    roll_publish_margin_deg: float = 0.25  # ... + this is withheld (nan; TrustStage.publish)
     speed_bound_factor: float = 1.5    # ... nor one faster than this x max(fastest seen, U0)
     first_show_r_factor: float = 0.5   # a model's first path after it turns usable stays within
                                        # this x the yaw-rate bound (probation, Predictor.predict)
@@ -241,11 +245,19 @@ class Envelope:
         self.max_roll_rad = 0.0
         self.max_speed_mps = 0.0
         self.n_roll = 0              # roll samples seen
+        self._roll_from_s = math.nan   # roll counts from here (first roll state + the settling)
+        self._settle_s = cfg.roll_settle_LU * cfg.length_m / cfg.u0_mps
 
     def observe(self, state: ShipState) -> None:
-        if state.ok("phi_rad") and math.isfinite(state.phi_rad) and abs(state.phi_rad) < 1.5:
-            self.max_roll_rad = max(self.max_roll_rad, abs(state.phi_rad))
-            self.n_roll += 1
+        if state.ok("phi_rad") and math.isfinite(state.phi_rad) and abs(state.phi_rad) < 1.5 \
+                and math.isfinite(state.t_s):
+            # the pre-filter's first roll estimates are its start transient, not the ship's
+            # roll (a 2 m boat's were 0.3-0.8 deg off for 3.3 L/U0, rolling 0.4 deg at most)
+            if not math.isfinite(self._roll_from_s):
+                self._roll_from_s = state.t_s + self._settle_s
+            if state.t_s >= self._roll_from_s:
+                self.max_roll_rad = max(self.max_roll_rad, abs(state.phi_rad))
+                self.n_roll += 1
         for name in ("u_mps", "sog_mps"):
             x = getattr(state, name)
             if state.ok(name) and math.isfinite(x) and abs(x) < 100.0 * self.cfg.u0_mps:
@@ -260,6 +272,16 @@ class Envelope:
             if self.n_roll else c.roll_bound_unseen_deg * DEG
         speed = c.speed_bound_factor * max(self.max_speed_mps, U0_now, c.u0_mps)
         return roll, speed, 2.0 * speed / c.length_m
+
+    def roll_credible(self, max_roll_deg: float) -> bool:
+        """May a model's predicted max roll be published? Not beyond ``roll_publish_factor`` x
+        the largest roll seen (+ ``roll_publish_margin_deg``), nor before any roll has been
+        seen: held orders roll a ship about as far as the turns it has made, and a larger
+        figure is a young or unexcited roll model's (a VLCC rolling 0.04 deg had 1.5 deg
+        predicted; the containership in its first random-helm minutes 15 deg for 4.5)."""
+        c = self.cfg
+        return bool(self.n_roll) and max_roll_deg <= (c.roll_publish_factor * math.degrees(self.max_roll_rad)
+                                                      + c.roll_publish_margin_deg)
 
 
 class Predictor:

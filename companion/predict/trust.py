@@ -28,6 +28,7 @@ class TrustStage:
         self.advice: RudderAdvice = NO_ADVICE
         self._next_advice = -math.inf
         self.advice_every_s = 5.0
+        self.n_roll_withheld = 0     # model max rolls beyond what the ship has shown (Envelope.roll_credible)
 
     def observe(self, state) -> None:
         if self.cfg.enabled:
@@ -45,6 +46,11 @@ class TrustStage:
         self._sync_rudder_limit(predictor)
         rate = predictor.rudder_rate.rate_radps
         pred = self.corridor.attach(pred, state, model, ident, current, rate)
+        if pred.model not in ("ctrv", "dr") and not predictor.envelope.roll_credible(
+                max(pred.max_roll_port_deg, pred.max_roll_stbd_deg)):
+            if math.isfinite(pred.max_roll_port_deg + pred.max_roll_stbd_deg):
+                self.n_roll_withheld += 1
+            withhold_roll(pred)
         lim = self.pcfg.roll_limit_deg
         if lim > 0:
             if pred.model_usable and pred.model not in ("ctrv", "dr") and model is not None:
@@ -89,6 +95,12 @@ class TrustStage:
 def is_trial_request(msg) -> bool:
     """A COMMAND_LONG trial request (to whichever component: ``answer`` checks the target)."""
     return msg.get_type() == "COMMAND_LONG" and getattr(msg, "command", None) == MAV_CMD_TRIAL
+
+
+def withhold_roll(pred) -> None:
+    """The max roll and its intervals not published (nan): the path stays."""
+    pred.max_roll_port_deg = pred.max_roll_stbd_deg = math.nan
+    pred.max_roll_port_iv_deg = pred.max_roll_stbd_iv_deg = (math.nan, math.nan)
 
 
 def null_zone(pred, tol_m: float) -> bool:
