@@ -334,7 +334,8 @@ class Pipeline:
         return {"prefilter": self.prefilter.status(), "nmea": dict(self.nmea.counts),
                 "states": self.n_states, "predictions": self.n_predictions,
                 "clock": self.clock.status(), "unclocked": self.unclocked,
-                "unsound_predictions": self.n_unsound, "roll_withheld": self.trust.n_roll_withheld, "model_poisoned": self.model_poisoned,
+                "unsound_predictions": self.n_unsound,
+                "roll_withheld": self.trust.n_roll_withheld, "model_poisoned": self.model_poisoned,
                 "model": getattr(self.model, "status", "none"), "sway": self.sway_source,
                 "current": self.current.estimate}
 
