@@ -96,9 +96,13 @@ def _interp_point(path, t_off: float):
 
 def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
             duration_units: float = DURATION_UNITS, noise: bool = True,
-            froude_sensors: bool = False) -> dict:
+            froude_sensors: bool = False, extra=None) -> dict:
     """One bench row (see the module docstring); returns per-instant records and counts.
-    ``manoeuvre`` may be any built-in scenario name (sim_bridge.sim.manoeuvres)."""
+    ``manoeuvre`` may be any built-in scenario name (sim_bridge.sim.manoeuvres). ``extra``
+    (optional) is called at every scored instant as ``extra(fork, state, current, sim,
+    h_steps, horizon, (n_held, e_held))`` with the simulator's fork at that instant, the
+    pipeline's filtered state and current estimate, and the held-order truth; its dict is added to the instant's record
+    (bench/floor.py)."""
     ship, scale = SHIPS[ship_key]
     sim = Simulator(SimConfig(ship=ship, scale=scale, seed=seed), None)
     spec = sim.ship
@@ -195,6 +199,8 @@ def run_row(ship_key: str, manoeuvre: str, suite: str, seed: int = 0,
                         nn, ee = sim.frame.to_ned(*pt)
                         errs.append(math.hypot(nn - n_h[j], ee - e_h[j]))
                     rec[kind] = errs
+                if extra is not None:
+                    rec.update(extra(fk, last_state, pipe.current.estimate, sim, h_steps, horizon, (n_h, e_h)))
                 recs.append(rec)
     return {"ship": ship_key, "manoeuvre": manoeuvre, "suite": suite, "skipped": False,
             "L": spec.length_m, "T": T, "n_units": duration_units, "recs": recs, "missed_forks": bad,
