@@ -160,8 +160,10 @@ _SURGE_FORGET_LU = 1.6
 
 @dataclass
 class IdentConfig:
-    """Identification settings. Estimator defaults: thesis tables 5.1-5.3 (vpr ELS, nc 5,
-    lambda 0.99, directional forgetting, auto reset at cond > 0.5e6 with P + 10 I, P0 = 5000 I).
+    """Identification settings. Estimator defaults: thesis tables 5.1-5.3 (lambda 0.99,
+    directional forgetting, auto reset at cond > 0.5e6 with P + 10 I on the lateral rows, P0 =
+    5000 I), but no ELS noise terms (the thesis' vpr nc 5, ``nc``) and no surge reset
+    (``surge_reset_cond``).
     Model defaults go beyond the thesis, each measured over the whole bench/accuracy.py suite
     (module docstring): nonlinear surge (eq. 2.6) with v^2 and u|n|, the nonlinear steering
     terms, the regression integrated over 4 s (5 s surge). The thesis' own linear one-step
@@ -184,7 +186,13 @@ class IdentConfig:
     h_s: float = 0.2                 # estimator / model step
     lam: float | None = None         # None: 1 - h_s / (forget_LU L/U0); containership 0.99
     forget_LU: float = _FORGET_LU    # lateral forgetting memory T_f (L/U0)
-    nc: int = 5
+    # ELS noise terms: none. The integrated regression's residual is a sum over diff_window_s
+    # (20 steps on the containership, 32 on the KVLCC2), so successive residuals share all but
+    # one of their terms and eps[k-1..k-5] nearly equal eps[k]: the noise model fits c ~ 1 and
+    # takes up the structure's slow misfit (an offline fit of the KVLCC2's 10/10 zig-zag on
+    # true states: 0.118 L with nc 5, 0.026 L with nc 0). The thesis' nc 5 was for its
+    # one-step form.
+    nc: int = 0
     p0: float = 5000.0
     forgetting: str = "directional"  # exponential | directional (no inverse) | directional_thesis
     conditional: bool = False        # conditional updating, eq. 5.1
@@ -197,6 +205,11 @@ class IdentConfig:
     surge_lam: float | None = None   # None: from surge_forget_LU; containership 0.995
     surge_forget_LU: float = _SURGE_FORGET_LU  # surge forgetting memory T_f (L/U0)
     surge_nc: int = 0
+    # no automatic cond reset on the surge row: its columns u/U0, |u|u/U0^2 and the bias are
+    # nearly collinear at a steady speed, so cond(P) passes reset_cond all the time and the
+    # reset fired every ~25 updates (KVLCC2 10/10: 242 resets in 6000 updates), each adding
+    # reset_add I to P; directional forgetting does not wind P up. 0 = off
+    surge_reset_cond: float = 0.0
     surge_forgetting: str = "directional"
     surge_conditional: bool = False
     # scale of the |n|n regressor (numerics only: |n|n / n_ref^2 near 1 keeps P0 = 5000 I
@@ -313,7 +326,7 @@ class IdentConfig:
         assert lam is not None
         return ElsConfig(lam=lam, nc=self.surge_nc, p0=self.p0,
                          forgetting=self.surge_forgetting, conditional=self.surge_conditional,
-                         reset_cond=self.reset_cond, reset_add=self.reset_add,
+                         reset_cond=self.surge_reset_cond, reset_add=self.reset_add,
                          check_every=self.check_every)
 
 
