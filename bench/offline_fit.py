@@ -1,4 +1,4 @@
-"""Diagnostic (helper kvzz, not landed): the online identifier vs the same structure fitted
+"""Diagnostic (helper kvzz): the online identifier vs the same structure fitted
 offline over the whole run (no forgetting, no cond reset: batch least squares), both fed the
 TRUE states (sway_yaw, no sensors, no pre-filter), each predicted 4.8 L/U0 from the true state
 with the orders held, against the held-order truth at 1H (every 2 s after 12 L/U0).
@@ -8,6 +8,7 @@ with the orders held, against the held-order truth at 1H (every 2 s after 12 L/U
 argv: ship, manoeuvre, IdentConfig overrides for both fits, overrides for the batch fit only.
 KVLCC2 10/10 (main f6246be defaults, nc 5): online 0.086 L, batch 0.118 L (nc 5), batch nc 0 0.026 L;
 online nc 0 + no cond reset 0.066 L."""
+import ast
 import dataclasses
 import logging
 import math
