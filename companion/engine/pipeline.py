@@ -98,7 +98,8 @@ class Pipeline:
         told once the step is final."""
         cfg, ship = self.cfg, self.cfg.ship
         ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
-                                        h_s=h_s, roll_noise_rad=cfg.prefilter.roll_std_rad)
+                                        h_s=h_s, roll_noise_rad=cfg.prefilter.roll_std_rad,
+                                        nc=cfg.identify.nc_logged_sway if ship.doppler_log else cfg.identify.nc)
         d = self._ident_state
         self.ident = (Identifier.from_dict(d, ident_cfg, vessel=ship.name) if d
                       else Identifier(ident_cfg, vessel=ship.name))

@@ -162,8 +162,8 @@ _SURGE_FORGET_LU = 1.6
 class IdentConfig:
     """Identification settings. Estimator defaults: thesis tables 5.1-5.3 (lambda 0.99,
     directional forgetting, auto reset at cond > 0.5e6 with P + 10 I on the lateral rows, P0 =
-    5000 I), but no ELS noise terms (the thesis' vpr nc 5, ``nc``) and no surge reset
-    (``surge_reset_cond``).
+    5000 I, vpr ELS nc 5), but no ELS noise terms with a logged sway (``nc_logged_sway``, what
+    the pipeline uses with a Doppler log) and no surge reset (``surge_reset_cond``).
     Model defaults go beyond the thesis, each measured over the whole bench/accuracy.py suite
     (module docstring): nonlinear surge (eq. 2.6) with v^2 and u|n|, the nonlinear steering
     terms, the regression integrated over 4 s (5 s surge). The thesis' own linear one-step
@@ -186,13 +186,15 @@ class IdentConfig:
     h_s: float = 0.2                 # estimator / model step
     lam: float | None = None         # None: 1 - h_s / (forget_LU L/U0); containership 0.99
     forget_LU: float = _FORGET_LU    # lateral forgetting memory T_f (L/U0)
-    # ELS noise terms: none. The integrated regression's residual is a sum over diff_window_s
-    # (20 steps on the containership, 32 on the KVLCC2), so successive residuals share all but
-    # one of their terms and eps[k-1..k-5] nearly equal eps[k]: the noise model fits c ~ 1 and
-    # takes up the structure's slow misfit (an offline fit of the KVLCC2's 10/10 zig-zag on
-    # true states: 0.118 L with nc 5, 0.026 L with nc 0). The thesis' nc 5 was for its
-    # one-step form.
-    nc: int = 0
+    nc: int = 5                      # ELS noise terms (thesis); the pipeline uses nc_logged_sway with a log
+    # ELS noise terms when the sway is measured (a Doppler log; the pipeline picks it): none.
+    # The integrated regression's residual is a sum over diff_window_s (20 steps on the
+    # containership, 32 on the KVLCC2), so successive residuals share all but one of their
+    # terms and eps[k-1..k-5] nearly equal eps[k]: the noise model fits c ~ 1 and takes up the
+    # structure's slow misfit (an offline fit of the KVLCC2's 10/10 zig-zag on true states:
+    # 0.118 L with nc 5, 0.026 L with nc 0). With the observer's sway (no log) the noise
+    # terms stay (its sway error is colored; the no-log observer loop drifts without them).
+    nc_logged_sway: int = 0
     p0: float = 5000.0
     forgetting: str = "directional"  # exponential | directional (no inverse) | directional_thesis
     conditional: bool = False        # conditional updating, eq. 5.1
