@@ -48,3 +48,26 @@ def test_log_back_is_taken_after_one_ship_time():
                      "PRED: sway from the Doppler log"]
     assert 39.0 + 3.5 + 10.0 - 0.5 < said[1][0] < 40.0 + 3.5 + 10.0 + 1.0
     assert 80.0 + 25.0 - 1.0 < said[2][0] < 80.0 + 25.0 + 2.0
+
+
+def _nc_after(drop_vbw: bool, seconds: float = 30.0) -> int:
+    sim = Simulator(SimConfig(step_s=0.1), get_scenario("zigzag10"))
+    suite, ren = SensorSuite(), NmeaRenderer()
+    pipe = Pipeline(Config())            # ship.doppler_log unset: detected
+    for tr in sim.run(seconds):
+        for r in suite.sample(tr):
+            for line in ren.render(r, 1.7e9 + r.t_s):
+                if not (drop_vbw and line[3:6] == "VBW"):
+                    pipe.feed_nmea(line, r.t_s)
+    assert pipe._rate_known
+    return pipe.ident.cfg.nc
+
+
+def test_the_noise_terms_follow_the_detected_sway_source():
+    """With ship.doppler_log unset the identifier runs without ELS noise terms when a
+    transverse log came in the pre-filter's first seconds (nc_logged_sway), with them on the
+    observer's sway (nc): the same as a config that says which."""
+    cfg = Config().identify
+    assert cfg.nc_logged_sway != cfg.nc
+    assert _nc_after(drop_vbw=False) == cfg.nc_logged_sway
+    assert _nc_after(drop_vbw=True) == cfg.nc

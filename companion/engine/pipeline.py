@@ -44,6 +44,7 @@ class Pipeline:
         self.prefilter = PreFilter(cfg.prefilter, scale)
         self._ident_state = ident_state
         self._rate_known = False     # the pre-filter's step is final (learned or set)
+        self._log_sway_seen = False  # a log's transverse speed came before the step was final
         self._make_ident(self.prefilter.h_s)
         # Sway through the water: from a transverse water-speed log (VBW) while one is valid,
         # else from the observer (thesis ch. VI), detected per state; doppler_log = false
@@ -89,6 +90,13 @@ class Pipeline:
         self.n_unsound = 0                      # predictions with non-finite / impossible numbers
         self.model_poisoned = False             # the identified model made one: never save it
 
+    def _ident_nc(self) -> int:
+        """ELS noise terms: ``nc_logged_sway`` while the sway is a log's (``ship.doppler_log``
+        true, or unset and a transverse log speed seen before the estimator step was final, the
+        pre-filter's first ``rate_learn_s``), else ``nc`` (docs/design.md sec. 5)."""
+        dl, idc = self.cfg.ship.doppler_log, self.cfg.identify
+        return idc.nc_logged_sway if (dl or (dl is None and self._log_sway_seen)) else idc.nc
+
     def _make_ident(self, h_s: float) -> None:
         """The identifier (warm-started from the model file, if any) at the estimator step
         ``h_s``: 125 steps per L/U0 unless set, slowed to the sensors' rates once the
@@ -99,7 +107,7 @@ class Pipeline:
         cfg, ship = self.cfg, self.cfg.ship
         ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
                                         h_s=h_s, roll_noise_rad=cfg.prefilter.roll_std_rad,
-                                        nc=cfg.identify.nc_logged_sway if ship.doppler_log else cfg.identify.nc)
+                                        nc=self._ident_nc())
         d = self._ident_state
         self.ident = (Identifier.from_dict(d, ident_cfg, vessel=ship.name) if d
                       else Identifier(ident_cfg, vessel=ship.name))
@@ -209,11 +217,14 @@ class Pipeline:
     def process_state(self, s: ShipState) -> list[Event]:
         """One estimator-grid state through identification, current and prediction."""
         ev: list[Event] = [StateEvent(s.t_s, s)]
+        if not self._rate_known:
+            self._log_sway_seen = self._log_sway_seen or s.ok("v_mps")
         if not self._rate_known and self.prefilter.sensor_rates is None:
             # the pre-filter has chosen its step from the sensors' rates (once, after its first
-            # rate_learn_s of data): the identifier restarts on it if it changed
+            # rate_learn_s of data): the identifier restarts on it if it changed, or if a
+            # transverse log came (its noise terms, ``_ident_nc``)
             self._rate_known = True
-            if self.prefilter.h_s != self.ident.cfg.h_s:
+            if self.prefilter.h_s != self.ident.cfg.h_s or self._ident_nc() != self.ident.cfg.nc:
                 self._make_ident(self.prefilter.h_s)
             if self.prefilter.rate_note:
                 ev.append(StatusEvent(s.t_s, f"PRED: {self.prefilter.rate_note}", False))
