@@ -95,6 +95,12 @@ class Pipeline:
         true, or unset and a transverse log speed seen before the estimator step was final, the
         pre-filter's first ``rate_learn_s``), else ``nc`` (docs/design.md sec. 5)."""
         dl, idc = self.cfg.ship.doppler_log, self.cfg.identify
+        if dl is None and not self._rate_known:
+            # not known yet: a model file's own (it was saved with the sway source it had)
+            st = self._ident_state if isinstance(self._ident_state, dict) else {}
+            saved = st.get("cfg", {}).get("nc") if isinstance(st.get("cfg"), dict) else None
+            if saved in (idc.nc, idc.nc_logged_sway):
+                return int(saved)
         return idc.nc_logged_sway if (dl or (dl is None and self._log_sway_seen)) else idc.nc
 
     def _make_ident(self, h_s: float) -> None:
