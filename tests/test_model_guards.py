@@ -164,15 +164,20 @@ def test_predictor_publishes_the_fallback_for_a_diverging_model(trained):
     assert ok.model == "model" and pr.fault == ""
 
 
+def _observed(trained, k: int):
+    """The trained model, a predictor that has observed the first k states, and state k."""
+    ident, states = trained
+    pr = Predictor()
+    for s in states[:k]:
+        pr.observe(s)
+    return ident.snapshot(), pr, states[k]
+
+
 def test_a_first_showing_is_held_to_the_tighter_yaw_rate_bound(trained):
     """Predictor.predict(first_show=True) refuses a path whose yaw rate passes
     first_show_r_factor x the envelope's bound, which the same path without it stays within."""
     ident, states = trained
-    m = ident.snapshot()
-    pr = Predictor()
-    for s in states[:300]:
-        pr.observe(s)
-    s = states[300]
+    m, pr, s = _observed(trained, 300)
     p = pr.predict(s, m)
     assert p.model == "model"
     hd = np.unwrap(np.radians([pt[3] for pt in p.path]))
@@ -201,11 +206,7 @@ def test_a_max_roll_beyond_twice_the_roll_seen_is_withheld(trained):
     roll_publish_factor x the largest roll the ship has shown (+ margin), and withheld (nan,
     counted) beyond it, its path kept."""
     ident, states = trained
-    m = ident.snapshot()
-    pr = Predictor()
-    for s in states[:700]:
-        pr.observe(s)
-    s = states[700]
+    m, pr, s = _observed(trained, 700)
     settled = [x for x in states[:701] if x.t_s >= states[0].t_s + 4.0 * 175.0 / 7.0]
     assert pr.envelope.max_roll_rad == pytest.approx(max(abs(x.phi_rad) for x in settled))
     stage = TrustStage(CorridorConfig(enabled=False), pr.cfg, 175.0)
