@@ -294,8 +294,8 @@ class Pipeline:
                 n_withheld = self.trust.n_roll_withheld
                 p = self.trust.publish(p, s, self.model, self.ident, est, self.predictor)
                 if self.trust.n_roll_withheld == 1 and n_withheld == 0:
-                    ev.append(StatusEvent(s.t_s, "PRED: max roll withheld: the model rolls beyond twice "
-                                                 "the roll seen (counted: roll_withheld)", False))
+                    ev.append(StatusEvent(s.t_s, "PRED: max roll withheld: the model rolls beyond what "
+                                                 "the ship has shown (counted: roll_withheld)", False))
                 self.last_prediction = p
                 self.n_predictions += 1
                 ev.append(PredictionEvent(s.t_s, p))

@@ -1102,5 +1102,10 @@ def apply(pred, res: CorridorResult) -> None:
     pred.max_roll_port_iv_deg = res.roll_port_deg
     pred.max_roll_stbd_iv_deg = res.roll_stbd_deg
     if not res.roll_known:
-        pred.max_roll_port_deg = math.nan     # an unbounded roll guess is not published
-        pred.max_roll_stbd_deg = math.nan
+        withhold_roll(pred)                   # an unbounded roll guess is not published
+
+
+def withhold_roll(pred) -> None:
+    """The max roll and its intervals not published (nan); the path stays."""
+    pred.max_roll_port_deg = pred.max_roll_stbd_deg = math.nan
+    pred.max_roll_port_iv_deg = pred.max_roll_stbd_iv_deg = (math.nan, math.nan)

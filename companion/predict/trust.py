@@ -9,7 +9,7 @@ import dataclasses
 import math
 
 from companion.core.geo import LocalFrame
-from companion.predict.corridor import Corridor, CorridorConfig
+from companion.predict.corridor import Corridor, CorridorConfig, withhold_roll
 from companion.predict.roll_advice import NO_ADVICE, RudderAdvice, advise
 from companion.predict.trial import MAV_CMD_TRIAL, TrialAnswer, TrialRequest, parse_trial_command, run_trials
 
@@ -95,12 +95,6 @@ class TrustStage:
 def is_trial_request(msg) -> bool:
     """A COMMAND_LONG trial request (to whichever component: ``answer`` checks the target)."""
     return msg.get_type() == "COMMAND_LONG" and getattr(msg, "command", None) == MAV_CMD_TRIAL
-
-
-def withhold_roll(pred) -> None:
-    """The max roll and its intervals not published (nan): the path stays."""
-    pred.max_roll_port_deg = pred.max_roll_stbd_deg = math.nan
-    pred.max_roll_port_iv_deg = pred.max_roll_stbd_iv_deg = (math.nan, math.nan)
 
 
 def null_zone(pred, tol_m: float) -> bool:
