@@ -212,6 +212,14 @@ class IdentConfig:
     # reset fired every ~25 updates (KVLCC2 10/10: 242 resets in 6000 updates), each adding
     # reset_add I to P; directional forgetting does not wind P up. 0 = off
     surge_reset_cond: float = 0.0
+    # ... but with it in the constant-shaft form (no shaft speed measured): there the thrust
+    # is an input the regression does not see, taken up by the bias and u columns, so those
+    # parameters change whenever the shaft does (KVLCC2 RPM change without RPM, the shaft to
+    # 0.6 n0 at 12 L/U0: without the reset the surge row kept the old thrust's balance, the
+    # path 0.15 L short of the held-order truth over 14-24 L/U0, 0.120 L at the full horizon;
+    # with it 0.061 L). The reset's P + reset_add I is what lets the row track a parameter
+    # that is a random walk.
+    surge_reset_cond_no_shaft: float = 0.5e6
     surge_forgetting: str = "directional"
     surge_conditional: bool = False
     # scale of the |n|n regressor (numerics only: |n|n / n_ref^2 near 1 keeps P0 = 5000 I
@@ -328,7 +336,8 @@ class IdentConfig:
         assert lam is not None
         return ElsConfig(lam=lam, nc=self.surge_nc, p0=self.p0,
                          forgetting=self.surge_forgetting, conditional=self.surge_conditional,
-                         reset_cond=self.surge_reset_cond, reset_add=self.reset_add,
+                         reset_cond=(self.surge_reset_cond_no_shaft if self.surge == "constant_shaft"
+                                     else self.surge_reset_cond), reset_add=self.reset_add,
                          check_every=self.check_every)
 
 
