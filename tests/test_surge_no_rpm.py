@@ -113,3 +113,53 @@ def test_constant_shaft_surge_warm_starts_as_saved():
     m = warm.snapshot()
     assert m.surge_kind == "constant_shaft" and "surge constant_shaft (as saved)" in m.status
     assert (warm.surge_est.theta == ident.surge_est.theta).all()
+
+
+def _sailed_L(n, e, L):
+    return sum(math.hypot(n[i + 1] - n[i], e[i + 1] - e[i]) for i in range(len(n) - 1)) / L
+
+
+@pytest.mark.parametrize("reset", [True, False])
+def test_shaft_change_is_tracked_without_rpm(reset):
+    """KVLCC2, 10/10 zig-zag, the shaft to 0.6 n0 at 12 L/U0 unseen (no RPM): the thrust the
+    constant-shaft surge takes up in its bias and u columns changes with the shaft, so the row
+    must track it (the covariance reset, ``surge_reset_cond_no_shaft``). From 15, 18 and 21
+    L/U0, the ship still slowing down toward its new speed, with the orders held for 4.8 L/U0:
+    the model's path must be as long as the held-order truth's within 0.05 L (0.031, 0.000,
+    0.015 L short; without the reset 0.114, 0.056, 0.144 L short, which the parametrised False
+    case checks)."""
+    sim = Simulator(SimConfig(ship="kvlcc2", seed=0), None)
+    spec, T = sim.ship, sim.ship.time_s
+    L = spec.length_m
+    sim = Simulator(SimConfig(ship="kvlcc2", seed=0), get_scenario("rpm_change", T))
+    cfg = IdentConfig(length_m=L, u0_mps=spec.u0_mps)
+    if not reset:
+        cfg = dataclasses.replace(cfg, surge_reset_cond_no_shaft=0.0)
+    ident = Identifier(cfg, vessel="v")
+    horizon = 4.8 * T
+    pred = Predictor(PredictConfig(horizon_s=horizon, length_m=L, u0_mps=spec.u0_mps))
+    every = max(1, int(round(ident.cfg.h_s / sim.h)))
+    checks = {int(round(x * T / sim.h)): x for x in (15.0, 18.0, 21.0)}
+    state = None
+    short = []
+    for k in range(max(checks) + 1):
+        tr = sim.step()
+        if k % every == 0:
+            state = _no_rpm(to_ship_state(tr))
+            ident.update(state)
+            pred.observe(state)
+        if k not in checks:
+            continue
+        assert state is not None
+        model = ident.snapshot()
+        assert model.surge_kind == "constant_shaft"
+        n_h, e_h, _, _ = sim.fork().advance_held(int(round(horizon / sim.h)))
+        q = pred.predict(state, dataclasses.replace(model, usable=True), None, predictor="model")
+        assert q.model == "model"
+        ne = [sim.frame.to_ned(p[1], p[2]) for p in q.path]
+        short.append(_sailed_L(n_h, e_h, L) - _sailed_L([p[0] for p in ne], [p[1] for p in ne], L))
+    at = ", ".join(f"{x:+.3f}" for x in short)
+    if reset:
+        assert max(abs(x) for x in short) <= 0.05, f"model path short of the truth's by {at} L"
+    else:   # the test can fail: without the reset the row keeps the old thrust's balance
+        assert max(abs(x) for x in short) > 0.05, f"model path short of the truth's by {at} L"
