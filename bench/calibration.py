@@ -181,7 +181,7 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
                         de = e[j] - tr.east_m - p.ne_m[i][1]
                         al, cx = _along_cross(p, i, dn, de)
                         for pr in PROBS:
-                            f = float(cor.calib.factor_at(np.array([offs[i]]), pr)[0])
+                            f = max(float(cor.calib.factor_at(np.array([offs[i]]), pr)[0]), cor.last_factor_floor)
                             ka = half_width(ellipse_k(pr), f, raw_a[i], cur_m[i])
                             kc = half_width(ellipse_k(pr), f, raw_c[i], cur_m[i])
                             unb = not (math.isfinite(ka) and math.isfinite(kc))
@@ -192,7 +192,8 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
                         with np.errstate(all="ignore"):
                             pt = np.square(np.array([[al, cx, raw_a[i], raw_c[i], cur_m[i]]]))
                         rec[("need", fr)] = math.sqrt(float(Calibrator.needed_factor2(pt, ellipse_k(0.95) ** 2)[0]))
-                        rec[("f", fr)] = float(cor.calib.factor_at(np.array([offs[i]]), 0.95)[0])
+                        rec[("f", fr)] = max(float(cor.calib.factor_at(np.array([offs[i]]), 0.95)[0]),
+                                            cor.last_factor_floor)
                         rec[("raw", fr)] = (float(raw_a[i]) / L, float(raw_c[i]) / L, float(cur_m[i]) / L)
                         rec[("alcx", fr)] = (al / L, cx / L)
                     recs.append(rec)

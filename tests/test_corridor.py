@@ -273,3 +273,31 @@ def test_held_departure_takes_the_currents_change_out():
     assert away[-1] == pytest.approx(0.01 * 120.0 ** 2)
     assert np.all(np.isinf(Corridor.held_departure(_Pub(0.0, None, None, None), now, t, run(t, t))))
     assert Corridor(CorridorConfig(), PredictConfig()).cfg.calib_held_gate == 2.0
+
+
+def test_held_orders_beyond_the_inputs_the_hindcasts_saw_are_not_calibrated():
+    """Hindcasts of a 10 deg zig-zag at one shaft speed calibrate the corridor for those inputs
+    only: a held 15 deg rudder (a turning circle after the zig-zags) or a new shaft order is
+    beyond them by more than ``calib_input_margin`` and gets the ensemble's own spread (factor
+    >= 1); 10 deg at the same thrust does not."""
+    from companion.predict.corridor import Corridor, InputTrack
+    from companion.predict.predictor import PredictConfig
+
+    cfg = CorridorConfig()
+    cor = Corridor(cfg, PredictConfig())
+    deg = math.pi / 180.0
+    for _ in range(cfg.calib_min):
+        cor._seen_inputs.append((10.0 * deg, 0.9e4, 1.0e4))   # max |rudder|, thrust n|n| range
+
+    def held(rudder_deg, nn):
+        k = 8
+        return InputTrack(np.full((1, k), rudder_deg * deg), np.full((1, k), (rudder_deg * deg) ** 2),
+                          np.full((1, k), nn), True)
+    assert not cor.unseen_input(held(10.0, 0.95e4))
+    assert not cor.unseen_input(held(-11.5, 1.1e4))        # within the margin
+    assert cor.unseen_input(held(15.0, 0.95e4))
+    assert cor.unseen_input(held(-15.0, 0.95e4))
+    assert cor.unseen_input(held(5.0, 1.5e4))               # a new shaft order
+    assert cor.unseen_input(held(5.0, 0.5e4))
+    cor._seen_inputs.clear()                                # no hindcasts: young, inflated anyway
+    assert not cor.unseen_input(held(30.0, 0.95e4))

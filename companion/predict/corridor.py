@@ -92,7 +92,10 @@ class CorridorConfig:
     calib_held_gate: float = 2.0    # a hindcast point is a held-order sample if the orders given since its
                                     # publication moved the path by at most this many model sigmas
     young_inflation: float = 1.5    # factor of a young bucket (at least)
-    inflation_min: float = 0.25
+    inflation_min: float = 0.5      # a calibrated factor never shrinks the ensemble's spread below half
+    # held orders beyond the inputs the hindcasts have seen (their steering |input| x this, their
+    # thrust n|n| / this .. x this): the calibration says nothing of them, factor 1 at least
+    calib_input_margin: float = 1.2
     inflation_max: float = 50.0
     # max-roll spread = ensemble spread (+) roll sensor / identified roll-bias uncertainty (+)
     # a share of the predicted heel change (the linear roll model's error, README "Limits")
@@ -113,6 +116,8 @@ class CorridorConfig:
             raise ValueError("corridor: 0 < calib_every_H <= 1 (a share of the horizon), calib_buckets >= 1")
         if not self.calib_held_gate > 0:
             raise ValueError("corridor.calib_held_gate must be > 0 (model sigmas; inf = every hindcast point), e.g. 2")
+        if not self.calib_input_margin >= 1.0:
+            raise ValueError("corridor.calib_input_margin must be >= 1 (a ratio to the inputs seen), e.g. 1.2")
         if not 1.0 <= self.young_inflation <= self.inflation_max or self.inflation_min <= 0:
             raise ValueError("corridor: 0 < inflation_min, 1 <= young_inflation <= inflation_max")
 
@@ -801,6 +806,13 @@ class Corridor:
         self.every_s = cfg.calib_every_H * pcfg.horizon_s   # hindcast cadence (scale-free)
         # per hindcast: the current estimate's change from its publication to now, mean square per axis
         self._cur_change: deque = deque(maxlen=cfg.calib_window)
+        # per hindcast: the inputs its points were scored on for at least half a horizon
+        # (max |steering|, min and max thrust n|n|): what the calibration has seen (``unseen_input``)
+        self._seen_inputs: deque = deque(maxlen=cfg.calib_window)
+        self._held_input: InputTrack | None = None   # of the last held-order ensemble run
+        self._diff_thrust = False
+        self.n_unseen_input = 0            # corridors at factor >= 1: held orders not yet calibrated
+        self.last_factor_floor = 0.0
         self.last: CorridorResult | None = None   # of the last published prediction (benches)
 
     def observe(self, state) -> None:
@@ -888,6 +900,8 @@ class Corridor:
         scheds = list(schedules) + ([OrderSchedule.held()] if extra else [])
         t_nodes = self.nodes(model)
         inp = input_track(state, scheds, t_nodes, self.pcfg, rudder_rate_radps)
+        if spread_only:
+            self._held_input = inp
         run = integrate(ep, self.start(state, current, ep.n_members), inp, t_nodes,
                         self.pcfg.roll_kinematics, self._scheme(ep, t_nodes) if spread_only else "heun")
         sp = spread(run, roll_bias(model, self.pcfg), self.cfg.turn_rel)
@@ -901,14 +915,39 @@ class Corridor:
                                      extra_cross_m=self.cfg.order_rel * ec[:n])
         return sp, run
 
+    def unseen_input(self, inp: InputTrack | None, row: int = 0) -> bool:
+        """Whether path ``row`` of ``inp`` steers harder, or runs the shaft outside the thrust,
+        than any input the recent hindcasts were scored on for half a horizon (by
+        ``calib_input_margin``): a turning circle after zig-zags, a new shaft order. Their
+        factors measured the model on other inputs (the steady turn's and the RPM change's 1 H
+        coverage 0.88 and 0.74 for one horizon after the new order, 0.95 and 0.97 with the
+        ensemble's own spread)."""
+        seen = self._seen_inputs
+        if inp is None or len(seen) < self.cfg.calib_min:
+            return False                    # young: its buckets are inflated already
+        k = self.cfg.calib_input_margin
+        d_max = max(s[0] for s in seen)
+        eps = 0.05 if self._diff_thrust else 0.5 * DEG   # input resolution: steering at rest
+        if float(np.max(np.abs(inp.delta_rad[row]))) > k * d_max + eps:
+            return True
+        lo = min(s[1] for s in seen)
+        hi = max(s[2] for s in seen)
+        nn = inp.n_abs_n_rpm2[row]
+        if inp.thrust_known and math.isfinite(lo) and math.isfinite(hi) and np.all(np.isfinite(nn)):
+            return bool(np.max(nn) > k * hi if hi > 0 else np.max(nn) > hi / k) or \
+                bool(np.min(nn) < lo / k if lo > 0 else np.min(nn) < k * lo)
+        return False
+
     def calibrate(self, sp: Spread, j: int, t_off: np.ndarray, nominal_roll: tuple[float, float],
-                  start_roll_deg: float, probability: float | None = None) -> CorridorResult:
-        """Path j of ``sp`` at offsets ``t_off``: half-widths and the roll intervals."""
+                  start_roll_deg: float, probability: float | None = None,
+                  factor_floor: float = 0.0) -> CorridorResult:
+        """Path j of ``sp`` at offsets ``t_off``: half-widths and the roll intervals;
+        ``factor_floor``: the least calibration factor (``unseen_input``)."""
         c = self.cfg
         p = c.probability if probability is None else probability
         a = np.interp(t_off, sp.t_s, sp.along_std_m[j])
         x = np.interp(t_off, sp.t_s, sp.cross_std_m[j])
-        f = self.calib.factor_at(t_off, p)
+        f = np.maximum(self.calib.factor_at(t_off, p), factor_floor)
         k = ellipse_k(p)
         cur = sp.current_std_mps * t_off
         if sp.extra_along_m is not None and sp.extra_cross_m is not None:
@@ -954,7 +993,12 @@ class Corridor:
             self._next_hind = state.t_s + self.every_s
             self.hindcast(state.t_s)
         t_off = np.array([q[0] for q in pred.path])
-        self.last = self.calibrate(sp, 0, t_off, (pred.max_roll_port_deg, pred.max_roll_stbd_deg), pred.roll_deg)
+        self._diff_thrust = state.steering == "diff_thrust"
+        floor = 1.0 if self.unseen_input(self._held_input) else 0.0   # the ensemble's own spread
+        self.n_unseen_input += floor > 0
+        self.last_factor_floor = floor
+        self.last = self.calibrate(sp, 0, t_off, (pred.max_roll_port_deg, pred.max_roll_stbd_deg), pred.roll_deg,
+                                   factor_floor=floor)
         apply(pred, self.last)
         return pred
 
@@ -989,6 +1033,10 @@ class Corridor:
             dsq = d * d
         nn = col("n_abs_n_rpm2", 0.0)
         inp = InputTrack(d[None], dsq[None], nn[None], st0.ok("n_abs_n_rpm2"))
+        if span >= 0.9 * H:
+            early = nodes <= span - 0.5 * H   # inputs whose response was scored for half a horizon
+            nn_e = nn[early] if st0.ok("n_abs_n_rpm2") else np.array([math.nan])
+            self._seen_inputs.append((float(np.max(np.abs(d[early]))), float(np.min(nn_e)), float(np.max(nn_e))))
         # the model is judged, not the current: the best estimate known now (hindsight)
         cur_now = self._current if self._current is not None else pub.current
         if cur_now is not None and cur_now.valid:
