@@ -50,7 +50,7 @@ def test_log_back_is_taken_after_one_ship_time():
     assert 80.0 + 25.0 - 1.0 < said[2][0] < 80.0 + 25.0 + 2.0
 
 
-def _nc_after(drop_vbw: bool, seconds: float = 30.0) -> int:
+def _ident_after(drop_vbw: bool, seconds: float = 30.0):
     sim = Simulator(SimConfig(step_s=0.1), get_scenario("zigzag10"))
     suite, ren = SensorSuite(), NmeaRenderer()
     pipe = Pipeline(Config())            # ship.doppler_log unset: detected
@@ -60,7 +60,11 @@ def _nc_after(drop_vbw: bool, seconds: float = 30.0) -> int:
                 if not (drop_vbw and line[3:6] == "VBW"):
                     pipe.feed_nmea(line, r.t_s)
     assert pipe._rate_known
-    return pipe.ident.cfg.nc
+    return pipe.ident
+
+
+def _nc_after(drop_vbw: bool, seconds: float = 30.0) -> int:
+    return _ident_after(drop_vbw, seconds).cfg.nc
 
 
 def test_the_noise_terms_follow_the_detected_sway_source():
@@ -71,3 +75,17 @@ def test_the_noise_terms_follow_the_detected_sway_source():
     assert cfg.nc_logged_sway != cfg.nc
     assert _nc_after(drop_vbw=False) == cfg.nc_logged_sway
     assert _nc_after(drop_vbw=True) == cfg.nc
+
+
+def test_the_logged_sway_settings_follow_the_detected_sway_source():
+    """With a transverse log the identifier runs the logged sway's settings
+    (IdentConfig.for_sway): no lateral cond reset and the rudder's slipstream terms in every
+    lateral row's regressor; on the observer's sway the thesis' reset and terms."""
+    cfg = Config().identify
+    logged, observer = _ident_after(drop_vbw=False), _ident_after(drop_vbw=True)
+    assert logged.cfg.reset_cond == cfg.reset_cond_logged_sway == 0.0
+    assert all(e.cfg.reset_cond == 0.0 for e in logged.est)
+    assert {"delta_U2", "v_U", "r_U"} <= set(logged.terms) \
+        and "delta_U2" in logged.structure.lateral_columns(0)
+    assert observer.cfg.reset_cond == cfg.reset_cond > 0.0
+    assert not {"delta_U2", "v_U", "r_U"} & set(observer.terms)

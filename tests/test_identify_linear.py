@@ -230,7 +230,7 @@ def test_default_model_on_the_linear_ship():
     for s in linear_states()[1500::25]:
         U = math.hypot(s.u_mps, s.v_mps)
         x = np.array([s.v_mps / U, s.p_radps * L / U, s.r_radps * L / U, s.phi_rad])
-        t = np.array([LATERAL_TERMS[n](x[0], x[1], x[2], x[3], (U0 / U) ** 2) for n in m.terms])
+        t = np.array([LATERAL_TERMS[n](x[0], x[1], x[2], x[3], (U0 / U) ** 2, s.delta_rad) for n in m.terms])
         lin = max(lin, float(np.abs(m.A_p @ x).max()))
         non = max(non, float(np.abs(m.N_p @ t).max()))
     print(f"\ndefault model on the linear ship: final eig error {errs[-1]:.4f}; terms' largest rate "

@@ -96,7 +96,7 @@ def _steady_turn(m, delta_rad, U):
     def f(z):
         v, r, phi = z
         x = np.array([v, 0.0, r, phi])
-        t = np.array([LATERAL_TERMS[n](v, 0.0, r, phi, k) for n in m.terms])
+        t = np.array([LATERAL_TERMS[n](v, 0.0, r, phi, k, delta_rad) for n in m.terms])
         return m.A_p @ x + m.B_p * delta_rad + m.e0_p + (m.N_p @ t if m.terms else 0.0)
 
     sg = math.copysign(1.0, delta_rad)

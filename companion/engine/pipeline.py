@@ -90,18 +90,24 @@ class Pipeline:
         self.n_unsound = 0                      # predictions with non-finite / impossible numbers
         self.model_poisoned = False             # the identified model made one: never save it
 
-    def _ident_nc(self) -> int:
-        """ELS noise terms: ``nc_logged_sway`` while the sway is a log's (``ship.doppler_log``
-        true, or unset and a transverse log speed seen before the estimator step was final, the
-        pre-filter's first ``rate_learn_s``), else ``nc`` (docs/design.md sec. 5)."""
+    def _ident_sway_cfg(self):
+        """The identification settings for the sway source (``IdentConfig.for_sway``): a logged
+        sway's (ELS noise terms ``nc_logged_sway``, no lateral cond reset, the slipstream term)
+        while the sway is a log's (``ship.doppler_log`` true, or unset and a transverse log
+        speed seen before the estimator step was final, the pre-filter's first
+        ``rate_learn_s``), else the observer's (docs/design.md sec. 5)."""
         dl, idc = self.cfg.ship.doppler_log, self.cfg.identify
         if dl is None and not self._rate_known:
             # not known yet: a model file's own (it was saved with the sway source it had)
             st = self._ident_state if isinstance(self._ident_state, dict) else {}
             saved = st.get("cfg", {}).get("nc") if isinstance(st.get("cfg"), dict) else None
             if saved in (idc.nc, idc.nc_logged_sway):
-                return int(saved)
-        return idc.nc_logged_sway if (dl or (dl is None and self._log_sway_seen)) else idc.nc
+                return idc.for_sway(saved == idc.nc_logged_sway)
+        return idc.for_sway(bool(dl or (dl is None and self._log_sway_seen)))
+
+    def _ident_nc(self) -> int:
+        """ELS noise terms for the sway source (``_ident_sway_cfg``)."""
+        return self._ident_sway_cfg().nc
 
     def _make_ident(self, h_s: float) -> None:
         """The identifier (warm-started from the model file, if any) at the estimator step
@@ -111,9 +117,8 @@ class Pipeline:
         refused (its discrete model and forgetting are per step); what the warm start says is
         told once the step is final."""
         cfg, ship = self.cfg, self.cfg.ship
-        ident_cfg = dataclasses.replace(cfg.identify, length_m=ship.length_m, u0_mps=ship.u0_mps,
-                                        h_s=h_s, roll_noise_rad=cfg.prefilter.roll_std_rad,
-                                        nc=self._ident_nc())
+        ident_cfg = dataclasses.replace(self._ident_sway_cfg(), length_m=ship.length_m, u0_mps=ship.u0_mps,
+                                        h_s=h_s, roll_noise_rad=cfg.prefilter.roll_std_rad)
         d = self._ident_state
         self.ident = (Identifier.from_dict(d, ident_cfg, vessel=ship.name) if d
                       else Identifier(ident_cfg, vessel=ship.name))
@@ -230,7 +235,9 @@ class Pipeline:
             # rate_learn_s of data): the identifier restarts on it if it changed, or if a
             # transverse log came (its noise terms, ``_ident_nc``)
             self._rate_known = True
-            if self.prefilter.h_s != self.ident.cfg.h_s or self._ident_nc() != self.ident.cfg.nc:
+            sw, ic = self._ident_sway_cfg(), self.ident.cfg
+            if self.prefilter.h_s != ic.h_s or (sw.nc, sw.reset_cond, sw.lateral_terms) \
+                    != (ic.nc, ic.reset_cond, ic.lateral_terms):
                 self._make_ident(self.prefilter.h_s)
             if self.prefilter.rate_note:
                 ev.append(StatusEvent(s.t_s, f"PRED: {self.prefilter.rate_note}", False))

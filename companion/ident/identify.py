@@ -42,12 +42,21 @@ Nonlinear steering terms (thesis ch. VI backlog, docs/design.md sec. 9: "nonline
 products of the prime-I states to every lateral regressor, e.g. the cubic hull terms of the
 Abkowitz / Son-Nomoto form (``vvv``, ``rrr``, ``vvr``, ``vrr``, ...) or second-order modulus
 terms (``|v|v``, ``|r|r``, ...); ``phi_U2`` is the roll restoring moment's speed dependence
-(rho g nabla GM is dimensional, so its prime-I coefficient scales as (U0/U)^2). They stay linear
-in the parameters, so the same MISO ELS estimates them, and the prediction integrates the same
+(rho g nabla GM is dimensional, so its prime-I coefficient scales as (U0/U)^2). With a
+logged sway (``IdentConfig.terms_logged_sway``) also the rudder's: its normal force goes as
+u_R^2 sin(alpha_R), alpha_R = delta less the flow angle v_R / u_R at the rudder (MMG), and the
+propeller slipstream's part of the inflow u_R goes with the shaft speed n, not with U; so in
+prime-I units the rudder gain scales as (u_R/U)^2 and its share of the sway and yaw damping as
+u_R/U, both growing as the ship slows at a constant shaft speed: ``delta_U2`` = delta ((n/n_ref)^2
+(U0/U)^2 - 1), ``v_U`` = v' ((n/n_ref)(U0/U) - 1), ``r_U`` likewise. The KVLCC2 sails a 20/20
+zig-zag at 0.7 U0; without them the regression took the change up in the modulus terms'
+poorly determined directions (that structure fitted in one batch over the straight start and
+the zig-zag, 0.068 L at 4.8 L/U0, over the zig-zag alone 0.044 L). They stay linear in the
+parameters, so the same MISO ELS estimates them, and the prediction integrates the same
 regressor. A linear model with 20 s forgetting re-linearises about each turn and over-predicts
 turn and heel after every helm reversal at 20 deg; with the terms one model holds over the
 whole envelope. Eigenvalues, A, B, biases and Nomoto K, T are those of the linear part (the
-linearisation about straight running).
+linearisation about straight running, at U0 and n_ref).
 
 Surge (eq. 2.6) may take ``surge_terms`` too: ``vv`` (v^2, the hull's X_vv, missing from 2.6)
 and ``un`` (u |n|: thrust falls with the advance ratio, K_T = a - b J).
@@ -161,9 +170,10 @@ _SURGE_FORGET_LU = 1.6
 @dataclass
 class IdentConfig:
     """Identification settings. Estimator defaults: thesis tables 5.1-5.3 (lambda 0.99,
-    directional forgetting, auto reset at cond > 0.5e6 with P + 10 I on the lateral rows, P0 =
-    5000 I, vpr ELS nc 5), but no ELS noise terms with a logged sway (``nc_logged_sway``, what
-    the pipeline uses with a Doppler log) and no surge reset (``surge_reset_cond``).
+    directional forgetting, P0 = 5000 I, vpr ELS nc 5), but no ELS noise terms with a logged
+    sway and no lateral covariance reset there (``for_sway``: ``nc_logged_sway``,
+    ``reset_cond_logged_sway``, ``terms_logged_sway``, what the pipeline uses with a Doppler
+    log) and no surge reset (``surge_reset_cond``).
     Model defaults go beyond the thesis, each measured over the whole bench/accuracy.py suite
     (module docstring): nonlinear surge (eq. 2.6) with v^2 and u|n|, the nonlinear steering
     terms, the regression integrated over 4 s (5 s surge). The thesis' own linear one-step
@@ -199,6 +209,22 @@ class IdentConfig:
     forgetting: str = "directional"  # exponential | directional (no inverse) | directional_thesis
     conditional: bool = False        # conditional updating, eq. 5.1
     reset_cond: float = 0.5e6
+    # With a logged sway (the pipeline picks these with a Doppler log, as nc_logged_sway) no
+    # automatic cond reset on the lateral rows (0 = off) and the rudder's slipstream terms:
+    # directional forgetting does not wind P up, and cond(P) ~ P0 / P_min hovered at the
+    # threshold only through the bias column's size (1 beside delta ~ 0.17 rad: the steady P
+    # along a repeated regressor is (1 - lam) / |phi|^2 ~ 0.01 = P0 / 0.5e6), so on the KVLCC2's
+    # 10/10 zig-zag it fired every ~1 L/U0 and threw away what the last helm reversal had told
+    # apart (the rudder gain from the bias term: delta and 1 are collinear between reversals);
+    # right after a reversal the path then missed by up to 0.75 L (bench/fleet.py 1H median
+    # 0.101 L, 0.040 L for the same structure fitted on the same states in one batch). The 20/20
+    # needed the reset only while the rudder's speed dependence was missing (``delta_U2``,
+    # ``v_U``, ``r_U``): 0.063 L with the reset, 0.113 without it, 0.044 with the terms. With the
+    # observer's sway (no log, nc 5) the thesis' reset and terms stay: the no-log observer loop
+    # drifts without the reset (tests/test_current: current 0.051 kn off, 0.022 with it), and
+    # the term with the reset made the KVLCC2's no-log 10/10 worse (0.141 -> 0.208 L).
+    reset_cond_logged_sway: float = 0.0
+    terms_logged_sway: tuple[str, ...] = ("delta_U2", "v_U", "r_U")
     reset_add: float = 10.0
     check_every: int = 10
     bias_v: bool = True
@@ -235,6 +261,10 @@ class IdentConfig:
     input_hold: str = "mean"         # zoh: delta[k-1]; mean: (delta[k-1] + delta[k]) / 2 (servo moves in a step)
     roll_row: str = "trapezoid"      # a-priori phi row in the augmented F: euler [0 tau 0 1] | trapezoid
     # nonlinear steering terms (LATERAL_TERMS), thesis ch. VI; () = the thesis' linear model
+    # (with a logged sway also ``terms_logged_sway``: ``delta_U2``, the rudder's prime-I gain
+    # growing as (n/n_ref)^2 (U0/U)^2 with the propeller slipstream, and ``v_U``, ``r_U``, its
+    # share of the damping growing as (n/n_ref)(U0/U); module docstring; a VLCC slows to 0.7 U0
+    # in a 20/20 zig-zag)
     lateral_terms: tuple[str, ...] = ("|v|v", "|r|r", "|v|r", "|r|v", "phi_U2")
     surge_terms: tuple[str, ...] = ("vv", "un")   # extra surge terms (SURGE_EXTRA); () = eq. 2.6
     diff_window_s: float | None = None  # lateral regression window (0 = one-step delta form); containership 4 s
@@ -281,7 +311,8 @@ class IdentConfig:
             raise ValueError(f"identify.model must be one of {sorted(STRUCTURES)}, got {self.model!r}")
         self.lateral_terms = tuple(self.lateral_terms)
         self.surge_terms = tuple(self.surge_terms)
-        bad = [t for t in self.lateral_terms if t not in LATERAL_TERMS]
+        self.terms_logged_sway = tuple(self.terms_logged_sway)
+        bad = [t for t in self.lateral_terms + self.terms_logged_sway if t not in LATERAL_TERMS]
         if bad:
             raise ValueError(f"identify.lateral_terms: unknown {bad}; known: {sorted(LATERAL_TERMS)}")
         bad = [t for t in self.surge_terms if t not in SURGE_EXTRA]
@@ -323,6 +354,16 @@ class IdentConfig:
         w = self.resolved().surge_diff_window_s
         assert w is not None
         return max(1, int(round(w / self.h_s)))
+
+    def for_sway(self, logged: bool) -> IdentConfig:
+        """The settings for the sway source: with a logged sway (a Doppler log)
+        ``nc_logged_sway``, ``reset_cond_logged_sway`` and ``terms_logged_sway`` added to the
+        lateral terms; with the observer's sway this config as it is."""
+        if not logged:
+            return self
+        extra = tuple(t for t in self.terms_logged_sway if t not in self.lateral_terms)
+        return dataclasses.replace(self, nc=self.nc_logged_sway, reset_cond=self.reset_cond_logged_sway,
+                                   lateral_terms=self.lateral_terms + extra)
 
     def lateral_els(self) -> ElsConfig:
         lam = self.resolved().lam
@@ -861,7 +902,9 @@ class Identifier:
         x_now = tuple(xs[s] for s in self.states)
         if self._term_fns:
             k = (cfg.u0_mps / U) ** 2
-            a = (xs.get("v", 0.0), xs.get("p", 0.0), xs["r"], xs.get("phi", 0.0), k)
+            nn = state.n_abs_n_rpm2 if state.ok("n_abs_n_rpm2") else math.nan
+            sn = nn / cfg.n_ref_rpm ** 2 if nn > 0.0 else 1.0      # nan > 0 is False
+            a = (xs.get("v", 0.0), xs.get("p", 0.0), xs["r"], xs.get("phi", 0.0), k, d, sn)
             t_now = tuple(f(*a) for f in self._term_fns)
         else:
             t_now = ()

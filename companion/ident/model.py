@@ -166,8 +166,12 @@ def _step_text(s: Structure, array: bool) -> _StepText:
     back = {"v": "v_mps", "p": "0.0", "r": "r_radps"}
     for i, o in enumerate(s.outputs):
         back[o] = f"({o} + tau * q{i}) * {'U' if o == 'v' else 'kU'}"
+    # the shaft-speed ratio n|n| / n_ref^2 of the slipstream term (1 without a thrust input)
+    sn_line = ([("sn = 1.0 if nn is None else _where(nn > 0.0, nn / nref2, 1.0)" if array else
+                 "sn = nn / nref2 if nn is not None and nn > 0.0 else 1.0")]
+               if any("sn" in x for x in terms) else [])
     lateral = [floor, "tau = h * U / L", "v = v_mps / U", "p = p_radps * L / U", "r = r_radps * L / U",
-               "f = phi_rad", "k = u0sq / (U * U)", *terms, *(f"q{i} = {e}" for i, e in enumerate(q)),
+               "f = phi_rad", "k = u0sq / (U * U)", *sn_line, *terms, *(f"q{i} = {e}" for i, e in enumerate(q)),
                "if first:", "    " + "; ".join(f"q{i} = q{i} + ce{i}" for i in range(no)), *floor1,
                "kU = U / L"]
     consts = {"h": s.h_s, "L": s.length_m, "U0": s.u0_mps, "u0sq": s.u0_mps ** 2,
@@ -188,11 +192,11 @@ def _compile(s: Structure, array: bool):
 def make(c, ce, sa, sce):
     {_unpack(s)}
 
-    def lateral(v_mps, p_radps, r_radps, phi_rad, d, U_mps, first, U1_mps=None):
+    def lateral(v_mps, p_radps, r_radps, phi_rad, d, U_mps, first, U1_mps=None, nn=None):
         {ind.join(t.lateral)}
         return {t.lat_ret}
 
-    def rates(v, p, r, f, d, k):
+    def rates(v, p, r, f, d, k, sn=1.0):
         {ind.join(t.terms) or "pass"}
         return {", ".join(t.rates)},
 
@@ -210,7 +214,7 @@ def make(c, ce, sa, sce):
     return lateral, rates, surge, surge_acc
 """
     ns = {**t.consts, "_copysign": math.copysign, "_sqrt": math.sqrt, "has_surge": s.surge_regressed,
-          "_max": np.maximum, "abs": np.abs if array else abs,
+          "_max": np.maximum, "_where": np.where, "abs": np.abs if array else abs,
           "sgnsqrt": (lambda x: np.sign(x) * np.sqrt(np.abs(x))) if array else sgnsqrt}
     exec(compile(src, f"<model step {s.kind}>", "exec"), ns)  # noqa: S102 (generated above)
     return ns["make"]
@@ -251,7 +255,8 @@ def inline_step(s: Structure, names: dict[str, str]) -> tuple[str, list[str], di
         return lambda text: _IDENT.sub(sub, text)
 
     lat = renamer({"v_mps": names["v"], "p_radps": names["p"], "r_radps": names["r"], "phi_rad": names["phi"],
-                   "d": names["delta"], "U_mps": names["U"], "U1_mps": names["U1"], "first": names["first"]})
+                   "d": names["delta"], "U_mps": names["U"], "U1_mps": names["U1"], "first": names["first"],
+                   "nn": names["nn"]})
     sur = renamer({"u": names["u"], "v": names["v"], "r": names["r"], "dsq": names["dsq"], "nn": names["nn"],
                    "first": names["first"]})
     u1 = names["u1"]
@@ -440,9 +445,11 @@ class IdentifiedModel:
         return self.structure.surge_thrust
 
     def lateral_step(self, v: float, p: float, r: float, phi: float, delta_R_rad: float,
-                     U_mps: float, first: bool, U1_mps: float | None = None) -> tuple[float, float, float]:
-        """[v p r][k+1] (``lateral_step`` of this module with this model's coefficients)."""
-        return self._k.lateral(v, p, r, phi, delta_R_rad, U_mps, first, U1_mps)
+                     U_mps: float, first: bool, U1_mps: float | None = None,
+                     n_abs_n_rpm2: float | None = None) -> tuple[float, float, float]:
+        """[v p r][k+1] (``lateral_step`` of this module with this model's coefficients);
+        ``n_abs_n_rpm2`` the shaft speed for the slipstream term (None: n_ref)."""
+        return self._k.lateral(v, p, r, phi, delta_R_rad, U_mps, first, U1_mps, n_abs_n_rpm2)
 
     def surge_step(self, u: float, v: float, r: float, delta_sq_rad2: float,
                    n_abs_n_rpm2: float, first: bool) -> float:
@@ -541,8 +548,8 @@ class EnsembleModel:
         self.needs_thrust = base.needs_thrust
         self.n = len(draws["u"])
 
-    def lateral_step(self, v, p, r, phi, delta_R_rad, U_mps, first, U1_mps=None):
-        return self.coefs.lateral(v, p, r, phi, delta_R_rad, U_mps, first, U1_mps)
+    def lateral_step(self, v, p, r, phi, delta_R_rad, U_mps, first, U1_mps=None, n_abs_n_rpm2=None):
+        return self.coefs.lateral(v, p, r, phi, delta_R_rad, U_mps, first, U1_mps, n_abs_n_rpm2)
 
     def surge_step(self, u, v, r, delta_sq_rad2, n_abs_n_rpm2, first):
         return self.coefs.surge(u, v, r, delta_sq_rad2, n_abs_n_rpm2, first)

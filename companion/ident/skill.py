@@ -51,6 +51,12 @@ class StepRecord(NamedTuple):
     surge: SurgeRecord | None
 
 
+def _sn(rec: StepRecord, nref2: float) -> float:
+    """The recorded shaft-speed ratio n|n| / n_ref^2 of the slipstream term (1 if unknown)."""
+    nn = rec.surge.n_abs_n_rpm2 if rec.surge is not None else math.nan
+    return nn / nref2 if nn > 0.0 else 1.0
+
+
 def skill(k: StepCoefs, buf, roll_row: str) -> tuple[dict[str, float], float, float]:
     """Open-loop skill over ``buf`` (StepRecords): per output RMS(sim - measured) /
     RMS(start - measured), ``all`` over the path outputs. Returns (skill, sum of squared path
@@ -72,10 +78,11 @@ def skill(k: StepCoefs, buf, roll_row: str) -> tuple[dict[str, float], float, fl
     f = x0[iphi] if iphi >= 0 else 0.0
     ev = ep = er = pv = pp = pr = 0.0
     U0sq = s.u0_mps ** 2
+    nref2 = s.n_ref_rpm ** 2
     for rec in buf:
         tau = rec.tau
         xn = rec.x_now
-        q = rates(v, p, r, f, rec.delta_rad, U0sq / (rec.U_mps * rec.U_mps))
+        q = rates(v, p, r, f, rec.delta_rad, U0sq / (rec.U_mps * rec.U_mps), _sn(rec, nref2))
         if qv >= 0:
             v = v + tau * q[qv]
             e = v - xn[iv]
@@ -159,6 +166,7 @@ def hindcast(k: StepCoefs, buf, roll_row: str) -> Hindcast:
     trap = roll_row == "trapezoid"
     L, U0 = s.length_m, s.u0_mps
     U0sq = U0 * U0
+    nref2 = s.n_ref_rpm ** 2
     g = U0sq / L
     surge = s.surge_regressed and all(rec.surge is not None for rec in buf)
     rates, surge_acc = k.rates, k.surge_acc
@@ -205,7 +213,7 @@ def hindcast(k: StepCoefs, buf, roll_row: str) -> Hindcast:
             # the model at its own speed
             Um = u / sqrt(max(1e-6, 1.0 - v * v)) if surge else Ua
             tau = dt * Um / L
-            q = rates(v, p, r, f, rec.delta_rad, U0sq / (Um * Um))
+            q = rates(v, p, r, f, rec.delta_rad, U0sq / (Um * Um), _sn(rec, nref2))
             v1 = v + tau * q[qv] if qv >= 0 else v
             r1 = r + tau * q[qr]
             if qp >= 0:

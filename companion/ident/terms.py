@@ -9,7 +9,12 @@ Lateral terms act on the prime-I states ``(v', p', r', phi) = (v/U, pL/U, rL/U, 
 speed U, with ``k = (U0/U)^2`` (U0 the service speed). They are the thesis' ch. VI backlog
 ("nonlinear, linear-in-parameters steering terms"): cubic Abkowitz / Son-Nomoto products,
 second-order modulus terms, and ``phi_U2``, the roll restoring moment's speed dependence
-(rho g nabla GM is dimensional, so its prime-I coefficient scales as (U0/U)^2).
+(rho g nabla GM is dimensional, so its prime-I coefficient scales as (U0/U)^2), and
+``delta_U2``, the rudder's (the propeller slipstream over the rudder stays with the shaft
+speed while the ship slows), with ``v_U`` and ``r_U`` the rudder's share of the sway and
+yaw damping (the flow angle at the rudder, scaled as u_R / U): the terms of the steering input
+``d`` and of the shaft speed ``sn`` = n|n| / n_ref^2 (a term function's sixth and seventh
+arguments, 0 and 1 unless given).
 
 Surge (eq. 2.6) is dimensional with internally scaled columns (each ~O(1), so P0 = 5000 I
 suits every one): ``[u, |u|u, v r, r^2, delta^2, |n|n, extra..., 1]``; ``extra`` ``vv`` is the
@@ -45,14 +50,24 @@ LATERAL_TERM_EXPR = {
     "|phi|phi": "abs(f) * f",
     # roll restoring W' GM' phi with W' proportional to 1/U^2 (docs/containership.md 1.5)
     "phi_U2": "f * (k - 1.0)",
+    # rudder force with the propeller's slipstream: its part of the rudder inflow u_R^2 goes with
+    # the shaft speed, not with U, so its prime-I gain scales as (n/n_ref)^2 (U0/U)^2 (sn =
+    # n|n| / n_ref^2, 1 without shaft-speed data: a constant shaft)
+    "delta_U2": "d * (k * sn - 1.0)",
+    # ... and the rudder's share of the sway and yaw damping: its angle of attack is delta less
+    # the flow angle v_R / u_R at the rudder, so F_N ~ u_R^2 delta - u_R v_R, whose damping part
+    # (v_R ~ U (v' - l_R r')) scales in prime-I units as u_R / U, i.e. as (n/n_ref)(U0/U)
+    "v_U": "v * (abs(k * sn) ** 0.5 - 1.0)",
+    "r_U": "r * (abs(k * sn) ** 0.5 - 1.0)",
 }
-LATERAL_TERMS = {name: eval(f"lambda v, p, r, f, k: {e}")  # noqa: S307 (constant texts above)
+LATERAL_TERMS = {name: eval(f"lambda v, p, r, f, k, d=0.0, sn=1.0: {e}")  # noqa: S307 (constant texts above)
                  for name, e in LATERAL_TERM_EXPR.items()}
 # the states each term is made of: a term is used only by structures that have them all
 _V, _R, _F = frozenset("v"), frozenset("r"), frozenset(("phi",))
 TERM_STATES = {"vvv": _V, "rrr": _R, "vvr": _V | _R, "vrr": _V | _R, "vvphi": _V | _F,
                "vphiphi": _V | _F, "rrphi": _R | _F, "rphiphi": _R | _F, "|v|v": _V, "|r|r": _R,
-               "|v|r": _V | _R, "|r|v": _V | _R, "|phi|phi": _F, "phi_U2": _F}
+               "|v|r": _V | _R, "|r|v": _V | _R, "|phi|phi": _F, "phi_U2": _F,
+               "delta_U2": frozenset(), "v_U": _V, "r_U": _R}
 assert set(TERM_STATES) == set(LATERAL_TERMS)
 
 SURGE_BASE = ("f1", "f2", "f3", "f4", "g1", "g2")     # eq. 2.6; the bias column "e0" is last

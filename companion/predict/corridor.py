@@ -391,6 +391,11 @@ def integrate(ep: EnsembleParams, start: EnsembleStart, inputs: InputTrack, t_no
     coef = np.zeros((B, 4, nz))                   # outputs v', p', r' (times U/L), u' (as is)
     coef[:, 0:3, :nl] = np.broadcast_to(ep.theta[None], (T,) + ep.theta.shape).reshape(B, 3, nl)
     delta = np.repeat(inputs.delta_rad, Mp, axis=0).T.copy()            # (K, B)
+    # the slipstream term's shaft-speed ratio n|n| / n_ref^2 (1 without a thrust input)
+    s_n = np.ones_like(delta)
+    if inputs.thrust_known and any(t == "delta_U2" for t in ep.terms):
+        nn = np.repeat(np.asarray(inputs.n_abs_n_rpm2, float), Mp, axis=0).T
+        s_n = np.where(nn > 0.0, nn / ep.n_ref_rpm ** 2, 1.0)
     if surge_on:
         cu, cuu, cvr, crr, cvv, c, gu = _surge_terms(ep.surge, inputs, ep)
         k_u = U0 * U0 / L
@@ -425,7 +430,7 @@ def integrate(ep: EnsembleParams, start: EnsembleStart, inputs: InputTrack, t_no
         if fns:
             kk = (U0 * U0) / (U * U)
             for j, f in enumerate(fns):
-                Z[5 + j] = f(vp, pp, rp, phi, kk)
+                Z[5 + j] = f(vp, pp, rp, phi, kk, delta[k], s_n[k])
         g = U / L
         v = vp * U
         r = rp * g
