@@ -136,7 +136,9 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
     h = sim.h
     h_est, pub_s = rates(L, U0)
     H = math.ceil(HORIZON_LU * LU / h_est - 1e-9) * h_est     # on the model's step grid
-    ident = Identifier(IdentConfig(length_m=L, u0_mps=U0, h_s=h_est))
+    # the true states carry the sway, as a Doppler log's: the pipeline's settings for a logged
+    # sway (IdentConfig.for_sway: no ELS noise terms, no lateral reset, the slipstream terms)
+    ident = Identifier(IdentConfig(length_m=L, u0_mps=U0, h_s=h_est).for_sway(logged=True))
     cur = CurrentEstimator(scale=ShipScale(L, U0))
     pcfg = PredictConfig(rudder_limit_deg=lim, horizon_s=H, track_every_s=H / 60.0, length_m=L, u0_mps=U0)
     pred = Predictor(pcfg)
