@@ -50,6 +50,7 @@ from companion.ident.identify import IdentConfig, Identifier  # noqa: E402
 from companion.predict.corridor import Calibrator, CorridorConfig, ellipse_k, half_width  # noqa: E402
 from companion.predict.predictor import PredictConfig, Predictor  # noqa: E402
 from companion.predict.trust import TrustStage  # noqa: E402
+from sim_bridge.io.sensors import SensorConfig  # noqa: E402
 from sim_bridge.sim.manoeuvres import get_scenario  # noqa: E402
 from sim_bridge.sim.simulator import SimConfig, Simulator  # noqa: E402
 
@@ -136,9 +137,12 @@ def run(name: str, every_lu: float, duration_lu: float, corridor: dict | None = 
     h = sim.h
     h_est, pub_s = rates(L, U0)
     H = math.ceil(HORIZON_LU * LU / h_est - 1e-9) * h_est     # on the model's step grid
-    # the true states carry the sway, as a Doppler log's: the pipeline's settings for a logged
-    # sway (IdentConfig.for_sway: no ELS noise terms, no lateral reset, the slipstream terms)
-    ident = Identifier(IdentConfig(length_m=L, u0_mps=U0, h_s=h_est).for_sway(logged=True))
+    # the pipeline's settings for the ship's own sway source (IdentConfig.for_sway): a ship
+    # with a Doppler log the logged sway's (no ELS noise terms, no lateral reset, the
+    # slipstream terms), one without (the Otter) the observer's, though the true states give
+    # both the sway
+    logged = "log" in SensorConfig.for_ship(sim.ship).specs
+    ident = Identifier(IdentConfig(length_m=L, u0_mps=U0, h_s=h_est).for_sway(logged=logged))
     cur = CurrentEstimator(scale=ShipScale(L, U0))
     pcfg = PredictConfig(rudder_limit_deg=lim, horizon_s=H, track_every_s=H / 60.0, length_m=L, u0_mps=U0)
     pred = Predictor(pcfg)
