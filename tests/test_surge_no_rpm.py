@@ -25,6 +25,22 @@ def _no_rpm(s):
                                shafts_rpm=(), valid=s.valid.difference(_RPM))
 
 
+def _checked_states(sim, ident, pred, checks):
+    """Sail ``sim``, the identifier and predictor fed the no-RPM state at the identifier's
+    step; at each step index of ``checks`` yield (L/U0 of the check, state, model snapshot)."""
+    every = max(1, int(round(ident.cfg.h_s / sim.h)))
+    state = None
+    for k in range(max(checks) + 1):
+        tr = sim.step()
+        if k % every == 0:
+            state = _no_rpm(to_ship_state(tr))
+            ident.update(state)
+            pred.observe(state)
+        if k in checks:
+            assert state is not None
+            yield checks[k], state, ident.snapshot()
+
+
 @pytest.mark.parametrize("ship", ["kvlcc2", "containership"])
 def test_speed_regained_after_a_pullout_is_predicted_without_rpm(ship):
     """35 deg turn for 15 L/U0, then rudder amidships: the ship accelerates back toward its
@@ -39,19 +55,8 @@ def test_speed_regained_after_a_pullout_is_predicted_without_rpm(ship):
     ident = Identifier(IdentConfig(length_m=spec.length_m, u0_mps=spec.u0_mps), vessel="v")
     horizon = 4.8 * T
     pred = Predictor(PredictConfig(horizon_s=horizon, length_m=spec.length_m, u0_mps=spec.u0_mps))
-    every = max(1, int(round(ident.cfg.h_s / sim.h)))
     checks = {int(round(x * T / sim.h)): x for x in (16.5, 17.0, 18.0)}
-    state = None
-    for k in range(max(checks) + 1):
-        tr = sim.step()
-        if k % every == 0:
-            state = _no_rpm(to_ship_state(tr))
-            ident.update(state)
-            pred.observe(state)
-        if k not in checks:
-            continue
-        assert state is not None
-        model = ident.snapshot()
+    for at_LU, state, model in _checked_states(sim, ident, pred, checks):
         assert model.surge_kind == "constant_shaft" and "surge constant_shaft (no shaft speed)" in model.status
         assert not model.needs_thrust
         u0 = sim.truth.u_mps
@@ -63,7 +68,7 @@ def test_speed_regained_after_a_pullout_is_predicted_without_rpm(ship):
         (t1, n1, e1), (t2, n2, e2) = [(p[0], *sim.frame.to_ned(p[1], p[2])) for p in q.path[-2:]]
         u_pred = math.hypot(n2 - n1, e2 - e1) / (t2 - t1)
         err_L = math.hypot(n2 - n_h[-1], e2 - e_h[-1]) / spec.length_m
-        at = f"{checks[k]} L/U0: speed {u0:.2f} -> true {u_end:.2f}, predicted {u_pred:.2f} m/s, end {err_L:.3f} L"
+        at = f"{at_LU} L/U0: speed {u0:.2f} -> true {u_end:.2f}, predicted {u_pred:.2f} m/s, end {err_L:.3f} L"
         assert u_end - u0 > 0.05 * spec.u0_mps, "the manoeuvre regains speed (the test's premise): " + at
         assert abs(u_pred - u_end) <= 0.25 * (u_end - u0), at
         assert err_L <= 0.1, at
@@ -138,20 +143,9 @@ def test_shaft_change_is_tracked_without_rpm(reset):
     ident = Identifier(cfg, vessel="v")
     horizon = 4.8 * T
     pred = Predictor(PredictConfig(horizon_s=horizon, length_m=L, u0_mps=spec.u0_mps))
-    every = max(1, int(round(ident.cfg.h_s / sim.h)))
     checks = {int(round(x * T / sim.h)): x for x in (15.0, 18.0, 21.0)}
-    state = None
     short = []
-    for k in range(max(checks) + 1):
-        tr = sim.step()
-        if k % every == 0:
-            state = _no_rpm(to_ship_state(tr))
-            ident.update(state)
-            pred.observe(state)
-        if k not in checks:
-            continue
-        assert state is not None
-        model = ident.snapshot()
+    for _, state, model in _checked_states(sim, ident, pred, checks):
         assert model.surge_kind == "constant_shaft"
         n_h, e_h, _, _ = sim.fork().advance_held(int(round(horizon / sim.h)))
         q = pred.predict(state, dataclasses.replace(model, usable=True), None, predictor="model")
