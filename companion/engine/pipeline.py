@@ -105,10 +105,6 @@ class Pipeline:
                 return idc.for_sway(saved == idc.nc_logged_sway)
         return idc.for_sway(bool(dl or (dl is None and self._log_sway_seen)))
 
-    def _ident_nc(self) -> int:
-        """ELS noise terms for the sway source (``_ident_sway_cfg``)."""
-        return self._ident_sway_cfg().nc
-
     def _make_ident(self, h_s: float) -> None:
         """The identifier (warm-started from the model file, if any) at the estimator step
         ``h_s``: 125 steps per L/U0 unless set, slowed to the sensors' rates once the
@@ -233,7 +229,7 @@ class Pipeline:
         if not self._rate_known and self.prefilter.sensor_rates is None:
             # the pre-filter has chosen its step from the sensors' rates (once, after its first
             # rate_learn_s of data): the identifier restarts on it if it changed, or if a
-            # transverse log came (its noise terms, ``_ident_nc``)
+            # transverse log came (its settings, ``_ident_sway_cfg``)
             self._rate_known = True
             sw, ic = self._ident_sway_cfg(), self.ident.cfg
             if self.prefilter.h_s != ic.h_s or (sw.nc, sw.reset_cond, sw.lateral_terms) \

@@ -25,6 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from companion.ident.model import StepCoefs
+from companion.ident.terms import shaft_ratio
 
 
 class SurgeRecord(NamedTuple):
@@ -51,10 +52,9 @@ class StepRecord(NamedTuple):
     surge: SurgeRecord | None
 
 
-def _sn(rec: StepRecord, nref2: float) -> float:
-    """The recorded shaft-speed ratio n|n| / n_ref^2 of the slipstream term (1 if unknown)."""
-    nn = rec.surge.n_abs_n_rpm2 if rec.surge is not None else math.nan
-    return nn / nref2 if nn > 0.0 else 1.0
+def _sn(rec: StepRecord, n_ref_rpm: float) -> float:
+    """The recorded shaft-speed ratio of the slipstream terms (``terms.shaft_ratio``)."""
+    return shaft_ratio(rec.surge.n_abs_n_rpm2 if rec.surge is not None else None, n_ref_rpm)
 
 
 def skill(k: StepCoefs, buf, roll_row: str) -> tuple[dict[str, float], float, float]:
@@ -78,11 +78,11 @@ def skill(k: StepCoefs, buf, roll_row: str) -> tuple[dict[str, float], float, fl
     f = x0[iphi] if iphi >= 0 else 0.0
     ev = ep = er = pv = pp = pr = 0.0
     U0sq = s.u0_mps ** 2
-    nref2 = s.n_ref_rpm ** 2
+    nref = s.n_ref_rpm
     for rec in buf:
         tau = rec.tau
         xn = rec.x_now
-        q = rates(v, p, r, f, rec.delta_rad, U0sq / (rec.U_mps * rec.U_mps), _sn(rec, nref2))
+        q = rates(v, p, r, f, rec.delta_rad, U0sq / (rec.U_mps * rec.U_mps), _sn(rec, nref))
         if qv >= 0:
             v = v + tau * q[qv]
             e = v - xn[iv]
@@ -166,7 +166,7 @@ def hindcast(k: StepCoefs, buf, roll_row: str) -> Hindcast:
     trap = roll_row == "trapezoid"
     L, U0 = s.length_m, s.u0_mps
     U0sq = U0 * U0
-    nref2 = s.n_ref_rpm ** 2
+    nref = s.n_ref_rpm
     g = U0sq / L
     surge = s.surge_regressed and all(rec.surge is not None for rec in buf)
     rates, surge_acc = k.rates, k.surge_acc
@@ -213,7 +213,7 @@ def hindcast(k: StepCoefs, buf, roll_row: str) -> Hindcast:
             # the model at its own speed
             Um = u / sqrt(max(1e-6, 1.0 - v * v)) if surge else Ua
             tau = dt * Um / L
-            q = rates(v, p, r, f, rec.delta_rad, U0sq / (Um * Um), _sn(rec, nref2))
+            q = rates(v, p, r, f, rec.delta_rad, U0sq / (Um * Um), _sn(rec, nref))
             v1 = v + tau * q[qv] if qv >= 0 else v
             r1 = r + tau * q[qr]
             if qp >= 0:

@@ -31,6 +31,8 @@ from __future__ import annotations
 import math
 from functools import cache
 
+import numpy as np
+
 # Each term as an arithmetic expression in the prime-I states v, p, r, f (= phi) and k =
 # (U0/U)^2: the model step (companion.ident.model) is generated from these texts, and
 # LATERAL_TERMS holds the same expressions as functions.
@@ -69,6 +71,16 @@ TERM_STATES = {"vvv": _V, "rrr": _R, "vvr": _V | _R, "vrr": _V | _R, "vvphi": _V
                "|v|r": _V | _R, "|r|v": _V | _R, "|phi|phi": _F, "phi_U2": _F,
                "delta_U2": frozenset(), "v_U": _V, "r_U": _R}
 assert set(TERM_STATES) == set(LATERAL_TERMS)
+# the terms of the shaft speed ``sn`` (the slipstream's): their callers must give it
+SHAFT_TERMS = frozenset(name for name, e in LATERAL_TERM_EXPR.items() if "sn" in e)
+
+
+def shaft_ratio(n_abs_n_rpm2, n_ref_rpm: float):
+    """``sn`` = n|n| / n_ref^2 of the slipstream terms, 1 where the thrust is unknown or not
+    ahead (a constant shaft); scalars or arrays."""
+    if isinstance(n_abs_n_rpm2, np.ndarray):
+        return np.where(n_abs_n_rpm2 > 0.0, n_abs_n_rpm2 / n_ref_rpm ** 2, 1.0)
+    return n_abs_n_rpm2 / n_ref_rpm ** 2 if n_abs_n_rpm2 is not None and n_abs_n_rpm2 > 0.0 else 1.0
 
 SURGE_BASE = ("f1", "f2", "f3", "f4", "g1", "g2")     # eq. 2.6; the bias column "e0" is last
 SURGE_EXTRA = ("vv", "un")

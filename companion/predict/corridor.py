@@ -59,6 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core.units import DEG
+from companion.ident.terms import SHAFT_TERMS, shaft_ratio
 
 
 @dataclass
@@ -393,9 +394,8 @@ def integrate(ep: EnsembleParams, start: EnsembleStart, inputs: InputTrack, t_no
     delta = np.repeat(inputs.delta_rad, Mp, axis=0).T.copy()            # (K, B)
     # the slipstream term's shaft-speed ratio n|n| / n_ref^2 (1 without a thrust input)
     s_n = np.ones_like(delta)
-    if inputs.thrust_known and any(t == "delta_U2" for t in ep.terms):
-        nn = np.repeat(np.asarray(inputs.n_abs_n_rpm2, float), Mp, axis=0).T
-        s_n = np.where(nn > 0.0, nn / ep.n_ref_rpm ** 2, 1.0)
+    if inputs.thrust_known and SHAFT_TERMS.intersection(ep.terms):
+        s_n = shaft_ratio(np.repeat(np.asarray(inputs.n_abs_n_rpm2, float), Mp, axis=0).T, ep.n_ref_rpm)
     if surge_on:
         cu, cuu, cvr, crr, cvv, c, gu = _surge_terms(ep.surge, inputs, ep)
         k_u = U0 * U0 / L
@@ -815,9 +815,7 @@ class Corridor:
         # (max |steering|, min and max thrust n|n|): what the calibration has seen (``unseen_input``)
         self._seen_inputs: deque = deque(maxlen=cfg.calib_window)
         self._held_input: InputTrack | None = None   # of the last held-order ensemble run
-        self._diff_thrust = False
-        self.n_unseen_input = 0            # corridors at factor >= 1: held orders not yet calibrated
-        self.last_factor_floor = 0.0
+        self.last_factor_floor = 0.0       # of the last held-order corridor (benches)
         self.last: CorridorResult | None = None   # of the last published prediction (benches)
 
     def observe(self, state) -> None:
@@ -920,7 +918,7 @@ class Corridor:
                                      extra_cross_m=self.cfg.order_rel * ec[:n])
         return sp, run
 
-    def unseen_input(self, inp: InputTrack | None, row: int = 0) -> bool:
+    def unseen_input(self, inp: InputTrack | None, row: int = 0, diff_thrust: bool = False) -> bool:
         """Whether path ``row`` of ``inp`` steers harder, or runs the shaft outside the thrust,
         than any input the recent hindcasts were scored on for half a horizon (by
         ``calib_input_margin``): a turning circle after zig-zags, a new shaft order. Their
@@ -932,7 +930,7 @@ class Corridor:
             return False                    # young: its buckets are inflated already
         k = self.cfg.calib_input_margin
         d_max = max(s[0] for s in seen)
-        eps = 0.05 if self._diff_thrust else 0.5 * DEG   # input resolution: steering at rest
+        eps = 0.05 if diff_thrust else 0.5 * DEG   # input resolution: steering at rest
         if float(np.max(np.abs(inp.delta_rad[row]))) > k * d_max + eps:
             return True
         lo = min(s[1] for s in seen)
@@ -998,9 +996,8 @@ class Corridor:
             self._next_hind = state.t_s + self.every_s
             self.hindcast(state.t_s)
         t_off = np.array([q[0] for q in pred.path])
-        self._diff_thrust = state.steering == "diff_thrust"
-        floor = 1.0 if self.unseen_input(self._held_input) else 0.0   # the ensemble's own spread
-        self.n_unseen_input += floor > 0
+        unseen = self.unseen_input(self._held_input, diff_thrust=state.steering == "diff_thrust")
+        floor = 1.0 if unseen else 0.0   # the ensemble's own spread
         self.last_factor_floor = floor
         self.last = self.calibrate(sp, 0, t_off, (pred.max_roll_port_deg, pred.max_roll_stbd_deg), pred.roll_deg,
                                    factor_floor=floor)
