@@ -133,11 +133,15 @@ def test_no_doppler_observer_with_the_identified_model_on_the_nonlinear_ship():
     the identifier's model (nonlinear ship, thesis excitation). With the current a slow random
     walk (0.03 m/s per hour) and the model trusted less than the GPS, the cross-heading
     ambiguity stays with the sway, not the current: sway within 0.03 m/s and current within
-    1 deg / 0.03 kn after 300 s (the former tuning, current 0.002 and model 0.005 m/s/sqrt(s),
-    let the loop drift to 0.16 m/s and 9 deg)."""
+    1 deg / 0.05 kn after 300 s (the former tuning, current 0.002 and model 0.005 m/s/sqrt(s),
+    let the loop drift to 0.16 m/s and 9 deg). With the pipeline's settings for this sway
+    (no ELS noise terms, no cond reset: IdentConfig.nc_observer_sway) the worst sway is 0.017
+    m/s and the worst drift 0.041 kn (0.021 m/s: 0.015 L over the containership's 120 s),
+    against 0.022 m/s and 0.022 kn with the thesis' nc 5 and reset, whose models' paths were
+    2-3x farther off (bench/fleet.py no_doppler rows)."""
     from companion.ident.identify import IdentConfig, Identifier
     est = CurrentEstimator(observer=CurrentObserver())
-    ident = Identifier(IdentConfig())
+    ident = Identifier(IdentConfig().for_sway(logged=False))   # the pipeline's settings for it
     model = None
     sway, cur = [], []
     for k, s in enumerate(_states()):
@@ -152,7 +156,7 @@ def test_no_doppler_observer_with_the_identified_model_on_the_nonlinear_ship():
             cur.append(_err(e))
     assert model.usable and est.estimate.mode == "observer"
     assert max(sway) < 0.03
-    assert max(a for a, _ in cur) < 1.0 and max(b for _, b in cur) < 0.03
+    assert max(a for a, _ in cur) < 1.0 and max(b for _, b in cur) < 0.05
 
 
 def test_gate_stays_open_through_continuous_manoeuvring():

@@ -63,29 +63,20 @@ def _ident_after(drop_vbw: bool, seconds: float = 30.0):
     return pipe.ident
 
 
-def _nc_after(drop_vbw: bool, seconds: float = 30.0) -> int:
-    return _ident_after(drop_vbw, seconds).cfg.nc
-
-
-def test_the_noise_terms_follow_the_detected_sway_source():
-    """With ship.doppler_log unset the identifier runs without ELS noise terms when a
-    transverse log came in the pre-filter's first seconds (nc_logged_sway), with them on the
-    observer's sway (nc): the same as a config that says which."""
+def test_the_identification_settings_follow_the_detected_sway_source():
+    """With ship.doppler_log unset the identifier runs the logged sway's settings
+    (IdentConfig.for_sway) when a transverse log came in the pre-filter's first seconds: no
+    ELS noise terms, no lateral cond reset and the rudder's slipstream terms in every lateral
+    row's regressor; on the observer's sway no noise terms and no reset either, but not the
+    slipstream terms; both unlike the thesis' settings the bare IdentConfig keeps."""
     cfg = Config().identify
-    assert cfg.nc_logged_sway != cfg.nc
-    assert _nc_after(drop_vbw=False) == cfg.nc_logged_sway
-    assert _nc_after(drop_vbw=True) == cfg.nc
-
-
-def test_the_logged_sway_settings_follow_the_detected_sway_source():
-    """With a transverse log the identifier runs the logged sway's settings
-    (IdentConfig.for_sway): no lateral cond reset and the rudder's slipstream terms in every
-    lateral row's regressor; on the observer's sway the thesis' reset and terms."""
-    cfg = Config().identify
+    assert (cfg.nc, cfg.reset_cond) == (5, 0.5e6)   # thesis tables 5.1-5.3
     logged, observer = _ident_after(drop_vbw=False), _ident_after(drop_vbw=True)
-    assert logged.cfg.reset_cond == cfg.reset_cond_logged_sway == 0.0
-    assert all(e.cfg.reset_cond == 0.0 for e in logged.est)
+    assert (logged.cfg.nc, logged.cfg.reset_cond) == (cfg.nc_logged_sway, cfg.reset_cond_logged_sway) == (0, 0.0)
+    assert all(e.cfg.reset_cond == 0.0 and e.cfg.nc == 0 for e in logged.est)
     assert {"delta_U2", "v_U", "r_U"} <= set(logged.terms) \
         and "delta_U2" in logged.structure.lateral_columns(0)
-    assert observer.cfg.reset_cond == cfg.reset_cond > 0.0
+    assert (observer.cfg.nc, observer.cfg.reset_cond) == (cfg.nc_observer_sway, cfg.reset_cond_observer_sway) \
+        == (0, 0.0)
+    assert all(e.cfg.reset_cond == 0.0 and e.cfg.nc == 0 for e in observer.est)
     assert not {"delta_U2", "v_U", "r_U"} & set(observer.terms)

@@ -92,17 +92,20 @@ class Pipeline:
 
     def _ident_sway_cfg(self):
         """The identification settings for the sway source (``IdentConfig.for_sway``): a logged
-        sway's (ELS noise terms ``nc_logged_sway``, no lateral cond reset, the slipstream term)
-        while the sway is a log's (``ship.doppler_log`` true, or unset and a transverse log
-        speed seen before the estimator step was final, the pre-filter's first
-        ``rate_learn_s``), else the observer's (docs/design.md sec. 5)."""
+        sway's (the slipstream terms ``terms_logged_sway``) while the sway is a log's
+        (``ship.doppler_log`` true, or unset and a transverse log speed seen before the
+        estimator step was final, the pre-filter's first ``rate_learn_s``), else the
+        observer's (docs/design.md sec. 5)."""
         dl, idc = self.cfg.ship.doppler_log, self.cfg.identify
         if dl is None and not self._rate_known:
             # not known yet: a model file's own (it was saved with the sway source it had)
             st = self._ident_state if isinstance(self._ident_state, dict) else {}
-            saved = st.get("cfg", {}).get("nc") if isinstance(st.get("cfg"), dict) else None
-            if saved in (idc.nc, idc.nc_logged_sway):
-                return idc.for_sway(saved == idc.nc_logged_sway)
+            saved = st.get("cfg") if isinstance(st.get("cfg"), dict) else {}
+            for logged in (True, False):
+                c = idc.for_sway(logged)
+                if (saved.get("nc"), saved.get("reset_cond"), list(saved.get("lateral_terms") or ())) \
+                        == (c.nc, c.reset_cond, list(c.lateral_terms)):
+                    return c
         return idc.for_sway(bool(dl or (dl is None and self._log_sway_seen)))
 
     def _make_ident(self, h_s: float) -> None:
@@ -260,6 +263,7 @@ class Pipeline:
             ev.append(StatusEvent(s.t_s, text, False))
         self.sway_source = sway
         self.ident.update(s_id)
+        self.predictor.envelope.roll_noise_rad = self.prefilter.roll_noise_rad
         self.predictor.observe(s)
         self.trust.observe(s)
         if s.t_s >= self._next_params:

@@ -170,10 +170,11 @@ _SURGE_FORGET_LU = 1.6
 @dataclass
 class IdentConfig:
     """Identification settings. Estimator defaults: thesis tables 5.1-5.3 (lambda 0.99,
-    directional forgetting, P0 = 5000 I, vpr ELS nc 5), but no ELS noise terms with a logged
-    sway and no lateral covariance reset there (``for_sway``: ``nc_logged_sway``,
-    ``reset_cond_logged_sway``, ``terms_logged_sway``, what the pipeline uses with a Doppler
-    log) and no surge reset (``surge_reset_cond``).
+    directional forgetting, P0 = 5000 I, vpr ELS nc 5), but the pipeline identifies with no
+    ELS noise terms and no lateral covariance reset whatever its sway source (``for_sway``:
+    ``nc_logged_sway``, ``reset_cond_logged_sway`` and the slipstream ``terms_logged_sway``
+    with a Doppler log; ``nc_observer_sway``, ``reset_cond_observer_sway`` with the observer's
+    sway) and no surge reset (``surge_reset_cond``).
     Model defaults go beyond the thesis, each measured over the whole bench/accuracy.py suite
     (module docstring): nonlinear surge (eq. 2.6) with v^2 and u|n|, the nonlinear steering
     terms, the regression integrated over 4 s (5 s surge). The thesis' own linear one-step
@@ -203,7 +204,7 @@ class IdentConfig:
     # terms and eps[k-1..k-5] nearly equal eps[k]: the noise model fits c ~ 1 and takes up the
     # structure's slow misfit (an offline fit of the KVLCC2's 10/10 zig-zag on true states:
     # 0.118 L with nc 5, 0.026 L with nc 0). With the observer's sway (no log) the noise
-    # terms stay (its sway error is colored; the no-log observer loop drifts without them).
+    # terms went too (``nc_observer_sway``, below).
     nc_logged_sway: int = 0
     p0: float = 5000.0
     forgetting: str = "directional"  # exponential | directional (no inverse) | directional_thesis
@@ -219,12 +220,18 @@ class IdentConfig:
     # right after a reversal the path then missed by up to 0.75 L (bench/fleet.py 1H median
     # 0.101 L, 0.040 L for the same structure fitted on the same states in one batch). The 20/20
     # needed the reset only while the rudder's speed dependence was missing (``delta_U2``,
-    # ``v_U``, ``r_U``): 0.063 L with the reset, 0.113 without it, 0.044 with the terms. With the
-    # observer's sway (no log, nc 5) the thesis' reset and terms stay: the no-log observer loop
-    # drifts without the reset (tests/test_current: current 0.051 kn off, 0.022 with it), and
-    # the term with the reset made the KVLCC2's no-log 10/10 worse (0.141 -> 0.208 L).
+    # ``v_U``, ``r_U``): 0.063 L with the reset, 0.113 without it, 0.044 with the terms.
     reset_cond_logged_sway: float = 0.0
     terms_logged_sway: tuple[str, ...] = ("delta_U2", "v_U", "r_U")
+    # With the observer's sway (no transverse log) no noise terms and no reset either, for the
+    # same two reasons, but not the slipstream terms (bench/fleet.py no_doppler rows, 1H median
+    # in L, thesis nc 5 + reset -> these: containership 10/10 zig-zag 0.170 -> 0.064, random
+    # helm 0.145 -> 0.056, turn 0.052 -> 0.041; KVLCC2 10/10 0.141 -> 0.074, turn 0.085 -> 0.041
+    # and published 78 -> 100 %; the KVLCC2's 20/20 0.083 -> 0.134). With the slipstream terms
+    # as well young models' paths left the envelope (speed, roll) and were held off: published
+    # 68-73 % on the containership's random helm and the KVLCC2's 10/10.
+    nc_observer_sway: int = 0
+    reset_cond_observer_sway: float = 0.0
     reset_add: float = 10.0
     check_every: int = 10
     bias_v: bool = True
@@ -358,9 +365,10 @@ class IdentConfig:
     def for_sway(self, logged: bool) -> IdentConfig:
         """The settings for the sway source: with a logged sway (a Doppler log)
         ``nc_logged_sway``, ``reset_cond_logged_sway`` and ``terms_logged_sway`` added to the
-        lateral terms; with the observer's sway this config as it is."""
+        lateral terms; with the observer's sway ``nc_observer_sway`` and
+        ``reset_cond_observer_sway``."""
         if not logged:
-            return self
+            return dataclasses.replace(self, nc=self.nc_observer_sway, reset_cond=self.reset_cond_observer_sway)
         extra = tuple(t for t in self.terms_logged_sway if t not in self.lateral_terms)
         return dataclasses.replace(self, nc=self.nc_logged_sway, reset_cond=self.reset_cond_logged_sway,
                                    lateral_terms=self.lateral_terms + extra)

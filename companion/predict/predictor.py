@@ -128,6 +128,8 @@ class PredictConfig:
                                        # (its roll noise is learned after 2 L/U0): not "seen"
     roll_publish_factor: float = 2.0   # a model's max roll beyond this x the largest roll seen ...
     roll_publish_margin_deg: float = 0.25  # ... + this is withheld (nan; TrustStage.publish)
+    roll_publish_noise_sigmas: float = 3.0  # "seen" there: less this x the roll sensor's learned
+                                            # noise (the filtered roll's noise peaks are not roll)
     speed_bound_factor: float = 1.5    # ... nor one faster than this x max(fastest seen, U0)
     first_show_r_factor: float = 0.5   # a model's first path after it turns usable stays within
                                        # this x the yaw-rate bound (probation, Predictor.predict)
@@ -245,6 +247,7 @@ class Envelope:
         self.max_roll_rad = 0.0
         self.max_speed_mps = 0.0
         self.n_roll = 0              # roll samples seen
+        self.roll_noise_rad = 0.0    # the roll sensor's noise as learned (the pipeline sets it)
         self._roll_from_s = math.nan   # roll counts from here (first roll state + the settling)
         self._settle_s = cfg.roll_settle_LU * cfg.length_m / cfg.u0_mps
 
@@ -278,10 +281,13 @@ class Envelope:
         the largest roll seen (+ ``roll_publish_margin_deg``), nor before any roll has been
         seen: held orders roll a ship about as far as the turns it has made, and a larger
         figure is a young or unexcited roll model's (a VLCC rolling 0.04 deg had 1.5 deg
-        predicted; the containership in its first random-helm minutes 15 deg for 4.5)."""
+        predicted; the containership in its first random-helm minutes 15 deg for 4.5). The
+        largest roll seen counts less ``roll_publish_noise_sigmas`` x the sensor's learned noise:
+        the filtered roll of a 2 m boat with a 0.1 deg AHRS peaked at 0.66 deg while it rolled
+        0.40 deg at most."""
         c = self.cfg
-        return bool(self.n_roll) and max_roll_deg <= (c.roll_publish_factor * math.degrees(self.max_roll_rad)
-                                                      + c.roll_publish_margin_deg)
+        seen_deg = math.degrees(max(0.0, self.max_roll_rad - c.roll_publish_noise_sigmas * self.roll_noise_rad))
+        return bool(self.n_roll) and max_roll_deg <= c.roll_publish_factor * seen_deg + c.roll_publish_margin_deg
 
 
 class Predictor:
