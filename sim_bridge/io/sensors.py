@@ -42,13 +42,20 @@ class SensorReading:
 class SensorSpec:
     """One sensor's error model. ``noise_std`` and ``quantum`` are in the sensor's units
     (for GPS: ``noise_std`` in metres of position, ``quantum`` unused: NMEA formatting
-    quantises lat/lon). ``dropout_prob`` = chance a due sample is not sent at all."""
+    quantises lat/lon; ``vel_noise_std`` its velocity's, m/s per axis, None: a tenth of the
+    position noise per second, GNSS Doppler being much better). ``dropout_prob`` = chance a
+    due sample is not sent at all."""
 
     rate_hz: float
     noise_std: float = 0.0
     bias: float = 0.0
     quantum: float = 0.0
     dropout_prob: float = 0.0
+    vel_noise_std: float | None = None
+
+    @property
+    def velocity_noise_std(self) -> float:
+        return 0.1 * self.noise_std if self.vel_noise_std is None else self.vel_noise_std
 
 
 def _default_specs() -> dict[str, SensorSpec]:
@@ -116,8 +123,9 @@ class SensorConfig:
     def froude_scaled(self, s: float) -> SensorConfig:
         """The same instruments as a Froude model at length ratio ``s`` would need for the
         same nondimensional quality: rates / sqrt(s); position noise x s; speed noise and
-        steps x sqrt(s); rate-of-turn and shaft-speed noise and steps / sqrt(s); angles
-        unchanged. (NMEA field formats still limit the resolution: SOG 0.01 kn, lat/lon
+        steps x sqrt(s) (the GPS velocity's too: scaled with its position noise it was 7x
+        better than Froude at 1:50); rate-of-turn and shaft-speed noise and steps / sqrt(s);
+        angles unchanged. (NMEA field formats still limit the resolution: SOG 0.01 kn, lat/lon
         1e-5 minute.)"""
         q = math.sqrt(s)
         scale = {"rot": 1.0 / q, "rpm": 1.0 / q, "gps": s, "log": q, "current": q}
@@ -125,7 +133,8 @@ class SensorConfig:
         for name, sp in self.specs.items():
             f = scale.get(name, 1.0)
             specs[name] = replace(sp, rate_hz=sp.rate_hz / q, noise_std=sp.noise_std * f,
-                                  quantum=sp.quantum * f)
+                                  quantum=sp.quantum * f,
+                                  vel_noise_std=sp.velocity_noise_std * q if name == "gps" else sp.vel_noise_std)
         return replace(self, specs=specs)
 
     def with_spec(self, name: str, **changes) -> SensorConfig:
@@ -169,6 +178,12 @@ class _Channel:
         if not self.noise or self.spec.noise_std <= 0.0:
             return 0.0
         return float(self.rng.normal(0.0, self.spec.noise_std * scale))
+
+    def normal(self, std: float) -> float:
+        """A noise draw of ``std`` (0 without noise), from the same stream as ``err``."""
+        if not self.noise or self.spec.noise_std <= 0.0:
+            return 0.0
+        return float(self.rng.normal(0.0, std))
 
     def measure(self, x: float, extra_bias: float = 0.0) -> float:
         return quantise(x + self.spec.bias + extra_bias + self.err(), self.spec.quantum)
@@ -232,8 +247,8 @@ class SensorSuite:
         dn, de = ch.err(), ch.err()
         lat = s.lat_deg + math.degrees(dn / m)
         lon = s.lon_deg + math.degrees(de / (n * math.cos(math.radians(s.lat_deg))))
-        # velocity noise ~ position noise per second / 10 (GNSS Doppler is much better)
-        vn, ve = s.vn_mps + ch.err(0.1), s.ve_mps + ch.err(0.1)
+        sd = ch.spec.velocity_noise_std
+        vn, ve = s.vn_mps + ch.normal(sd), s.ve_mps + ch.normal(sd)
         sog_kn = quantise(math.hypot(vn, ve) / KNOT_MPS, 0.01)
         cog = quantise(math.degrees(math.atan2(ve, vn)) % 360.0, 0.1) % 360.0
         return {"lat_deg": lat, "lon_deg": lon, "sog_kn": sog_kn, "cog_deg": cog,
