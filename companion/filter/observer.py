@@ -6,8 +6,8 @@ north/east), run at the state rate:
 
 - process: v from the identified model's sway equation, v[k+1] = lateral_step(v, p, r, phi,
   delta)[0] with the measured p, r, phi, delta (eq. 4.18 form, biases kept; the Jacobian dv'/dv
-  is taken numerically), or a slow decay toward 0 while no usable model exists; u from the
-  model's surge equation (or held); the current is a random walk;
+  is taken numerically), or a slow decay toward 0 while no usable and converged model exists;
+  u from the model's surge equation (or held); the current is a random walk;
 - measurements: GPS ground velocity = R(psi, phi) [u, v] + c (the eq. 4.14 relation read the
   other way) and, when the log gives it, the longitudinal water speed u.
 
@@ -21,7 +21,17 @@ streams turn over hours) and the model's sway step is trusted less than the GPS 
 m/s/sqrt(s)). The identifier learns its sway equation from this observer's sway, which runs on
 the identifier's own model: with the former 0.002 / 0.005 the loop let the cross-heading
 ambiguity drift into the current (0.16 m/s sway, 9 deg set errors on the nonlinear ship,
-tests/test_current.py); now the sway takes it (< 0.015 m/s). ``sway_gps_mps`` is the sway the
+tests/test_current.py); now the sway takes it (< 0.015 m/s).
+
+The model's sway equation is used only while the model is usable *and* converged (its
+eigenvalues steady, ``IdentifiedModel.converged``): a young model published on its skill
+(containership, 1.6 L/U0 after the start) had a sway bias that the observer followed while its
+current was still uncertain, so 1.5 m/s of sway went into the current within 10 s, and the
+identifier, learning from this sway, kept the wrong split for 20 L/U0 (bench/fleet.py, no log,
+seed 1: model 0.30 L at the horizon, published 20 %). Without the model the sway decays toward
+0 and the GPS keeps it: current within 0.04 m/s throughout that run; the no-log rows of the
+containership and the KVLCC2 over three seeds: 0.054-0.107 -> 0.046-0.064 L and 0.039-0.136
+-> 0.039-0.133 L, published 62-100 -> 82-100 %. ``sway_gps_mps`` is the sway the
 GPS sees once the estimated current is removed (model free), for diagnostics.
 """
 
@@ -101,7 +111,8 @@ class CurrentObserver:
             F = np.eye(4)
             Q = np.zeros((4, 4))
             u, v = float(x[0]), float(x[1])
-            usable = model is not None and getattr(model, "usable", False) and s.ok("r_radps") and bool(s.steering)
+            usable = (model is not None and getattr(model, "usable", False) and getattr(model, "converged", False)
+                      and s.ok("r_radps") and bool(s.steering))
             if usable:
                 h = float(model.h_s)
                 p = s.p_radps if s.ok("p_radps") else 0.0

@@ -657,7 +657,7 @@ class DiscreteLinearModel:
         self.h_s = float(h_s)
         self.bias = tuple(float(b) for b in bias)
         self.U0_mps = U0_mps
-        self.usable = True
+        self.usable = self.converged = True   # a given model: known, not being identified
         self._cache: dict[int, tuple] = {}
         self.F, self.G = self._discretise(1.0)
 
