@@ -175,12 +175,10 @@ class _Channel:
         return self.spec.dropout_prob > 0.0 and float(self.rng.random()) < self.spec.dropout_prob
 
     def err(self, scale: float = 1.0) -> float:
-        if not self.noise or self.spec.noise_std <= 0.0:
-            return 0.0
-        return float(self.rng.normal(0.0, self.spec.noise_std * scale))
+        return self.normal(self.spec.noise_std * scale)
 
     def normal(self, std: float) -> float:
-        """A noise draw of ``std`` (0 without noise), from the same stream as ``err``."""
+        """A noise draw of ``std`` (0 without noise: noise off, or none in the spec)."""
         if not self.noise or self.spec.noise_std <= 0.0:
             return 0.0
         return float(self.rng.normal(0.0, std))
