@@ -197,7 +197,7 @@ class IdentConfig:
     h_s: float = 0.2                 # estimator / model step
     lam: float | None = None         # None: 1 - h_s / (forget_LU L/U0); containership 0.99
     forget_LU: float = _FORGET_LU    # lateral forgetting memory T_f (L/U0)
-    nc: int = 5                      # ELS noise terms (thesis); the pipeline uses nc_logged_sway with a log
+    nc: int = 5                      # ELS noise terms (thesis); the pipeline: nc_logged_sway / nc_observer_sway
     # ELS noise terms when the sway is measured (a Doppler log; the pipeline picks it): none.
     # The integrated regression's residual is a sum over diff_window_s (20 steps on the
     # containership, 32 on the KVLCC2), so successive residuals share all but one of their
