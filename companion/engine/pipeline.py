@@ -263,7 +263,6 @@ class Pipeline:
             ev.append(StatusEvent(s.t_s, text, False))
         self.sway_source = sway
         self.ident.update(s_id)
-        self.predictor.envelope.roll_noise_rad = self.prefilter.roll_noise_rad
         self.predictor.observe(s)
         self.trust.observe(s)
         if s.t_s >= self._next_params:
@@ -299,6 +298,8 @@ class Pipeline:
                     self.ident.reject(self.predictor.fault, shown=shown)
                     self.model = self.ident.snapshot()
                 n_withheld = self.trust.n_roll_withheld
+                # the roll sensor's learned noise, for the max-roll check (Envelope.roll_credible)
+                self.predictor.envelope.roll_noise_rad = self.prefilter.roll_noise_rad
                 p = self.trust.publish(p, s, self.model, self.ident, est, self.predictor)
                 if self.trust.n_roll_withheld == 1 and n_withheld == 0:
                     ev.append(StatusEvent(s.t_s, "PRED: max roll withheld: the model rolls beyond what "
